@@ -1,0 +1,1 @@
+"""Geometry: periodic box arithmetic, network generators, inclusion insertion, cleanup, I/O, statistics."""
