@@ -1,0 +1,227 @@
+"""Warp kernels for networks of condensed Timoshenko beam segments.
+
+This module holds the ONE definition of the element (:func:`local_end_forces`).
+Every path uses it: the matrix-free K·u product (:data:`apply_stiffness`), the
+load / residual (:data:`apply_stiffness_affine`), the element matrices from
+which the direct solver assembles its sparse K (:data:`element_matrices`) and
+the per-segment response — end forces and the stretch/bend/shear energy split
+(:data:`segment_response`).
+
+Per-segment data (one row per segment, dtype float32 or float64 = ``T``):
+
+``dofs``   (m, 6) int32: global DOF index of (u_x, u_y, θ) at end 1 and end 2,
+           -1 where the DOF is prescribed (its fluctuation is zero).
+``geom``   (m, 6) T: (cos φ, sin φ, ℓ, μ/ℓ, c, Φ) with c = κ / (ℓ³ (1 + Φ)) and
+           Φ the segment's *effective* shear-flexibility parameter (Φ_s − Φ_q,
+           see :mod:`warpfibre.model.beam`). Precomputed on the host in float64.
+``split``  (m, 4) T: (μ, κ, Φ_s, Φ_q) for the energy split.
+``affine`` (m, 6) T: affine end displacements of the segment per unit shear
+           strain γ (global frame), so the end displacement is
+           γ·affine + x[dofs].
+
+Element (exact 2D Timoshenko frame, local DOFs u1 v1 θ1 u2 v2 θ2, a = μ/ℓ)::
+
+    N   = a (u2 − u1)
+    f_v1 = c (12 (v1 − v2) + 6ℓ (θ1 + θ2))             f_v2 = −f_v1
+    f_θ1 = cℓ (6 (v1 − v2) + (4+Φ)ℓ θ1 + (2−Φ)ℓ θ2)
+    f_θ2 = cℓ (6 (v1 − v2) + (2−Φ)ℓ θ1 + (4+Φ)ℓ θ2)
+
+A chain of n linear one-point-shear elements condenses exactly to this with
+Φ → Φ − 1/n² (REFERENCES.md), so the kernels never see interior nodes.
+
+The kernels are generic in ``T``; overloads for float32 and float64 are
+registered at import, so one module compiles once per device.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import warp as wp
+
+vec6f = wp.types.vector(length=6, dtype=wp.float32)
+vec6d = wp.types.vector(length=6, dtype=wp.float64)
+
+
+@wp.func
+def local_end_forces(
+    u1: Any, v1: Any, t1: Any, u2: Any, v2: Any, t2: Any, ell: Any, a: Any, c: Any, phi: Any
+):
+    """Local end forces (f_u1, f_v1, f_θ1, f_u2, f_v2, f_θ2) of one segment."""
+    n = a * (u2 - u1)
+    dv = v1 - v2
+    fv = c * (type(ell)(12.0) * dv + type(ell)(6.0) * ell * (t1 + t2))
+    four = type(ell)(4.0) + phi
+    two = type(ell)(2.0) - phi
+    ft1 = c * ell * (type(ell)(6.0) * dv + four * ell * t1 + two * ell * t2)
+    ft2 = c * ell * (type(ell)(6.0) * dv + two * ell * t1 + four * ell * t2)
+    return wp.vector(-n, fv, ft1, n, -fv, ft2)
+
+
+@wp.func
+def gather(x: wp.array(dtype=Any), k: wp.int32):
+    """x[k], or zero for a prescribed DOF (k < 0)."""
+    v = type(x[0])(0.0)
+    if k >= 0:
+        v = x[k]
+    return v
+
+
+@wp.func
+def global_end_forces(
+    dx1: Any, dy1: Any, t1: Any, dx2: Any, dy2: Any, t2: Any, cs: Any, sn: Any, ell: Any, a: Any, c: Any, phi: Any
+):
+    """Global-frame end forces for global end displacements (rotate, element, rotate back)."""
+    u1 = cs * dx1 + sn * dy1
+    v1 = -sn * dx1 + cs * dy1
+    u2 = cs * dx2 + sn * dy2
+    v2 = -sn * dx2 + cs * dy2
+    f = local_end_forces(u1, v1, t1, u2, v2, t2, ell, a, c, phi)
+    return wp.vector(
+        cs * f[0] - sn * f[1],
+        sn * f[0] + cs * f[1],
+        f[2],
+        cs * f[3] - sn * f[4],
+        sn * f[3] + cs * f[4],
+        f[5],
+    )
+
+
+@wp.func
+def scatter(y: wp.array(dtype=Any), k: wp.int32, v: Any):
+    if k >= 0:
+        wp.atomic_add(y, k, v)
+
+
+@wp.kernel
+def apply_stiffness(
+    dofs: wp.array2d(dtype=wp.int32),
+    geom: wp.array2d(dtype=Any),
+    x: wp.array(dtype=Any),
+    y: wp.array(dtype=Any),
+):
+    """y += K x over free DOFs (y must be zeroed by the caller)."""
+    s = wp.tid()
+    f = global_end_forces(
+        gather(x, dofs[s, 0]), gather(x, dofs[s, 1]), gather(x, dofs[s, 2]),
+        gather(x, dofs[s, 3]), gather(x, dofs[s, 4]), gather(x, dofs[s, 5]),
+        geom[s, 0], geom[s, 1], geom[s, 2], geom[s, 3], geom[s, 4], geom[s, 5],
+    )
+    for k in range(6):
+        scatter(y, dofs[s, k], f[k])
+
+
+@wp.kernel
+def apply_stiffness_affine(
+    dofs: wp.array2d(dtype=wp.int32),
+    geom: wp.array2d(dtype=Any),
+    x: wp.array(dtype=Any),
+    affine: wp.array2d(dtype=Any),
+    alpha_x: Any,
+    alpha_a: Any,
+    y: wp.array(dtype=Any),
+):
+    """y += K_full (alpha_x x + alpha_a affine), restricted to free DOFs.
+
+    alpha_x = 0, alpha_a = -γ gives the load vector f; alpha_x = -1,
+    alpha_a = -γ the residual f − K x.
+    """
+    s = wp.tid()
+    d0 = alpha_x * gather(x, dofs[s, 0]) + alpha_a * affine[s, 0]
+    d1 = alpha_x * gather(x, dofs[s, 1]) + alpha_a * affine[s, 1]
+    d2 = alpha_x * gather(x, dofs[s, 2]) + alpha_a * affine[s, 2]
+    d3 = alpha_x * gather(x, dofs[s, 3]) + alpha_a * affine[s, 3]
+    d4 = alpha_x * gather(x, dofs[s, 4]) + alpha_a * affine[s, 4]
+    d5 = alpha_x * gather(x, dofs[s, 5]) + alpha_a * affine[s, 5]
+    f = global_end_forces(
+        d0, d1, d2, d3, d4, d5, geom[s, 0], geom[s, 1], geom[s, 2], geom[s, 3], geom[s, 4], geom[s, 5]
+    )
+    for k in range(6):
+        scatter(y, dofs[s, k], f[k])
+
+
+@wp.kernel
+def element_matrices(geom: wp.array2d(dtype=wp.float64), out: wp.array3d(dtype=wp.float64)):
+    """out[s] = 6x6 global-frame stiffness of segment s (column k = K e_k)."""
+    s, k = wp.tid()
+    e = wp.vector(wp.float64(0.0), wp.float64(0.0), wp.float64(0.0), wp.float64(0.0), wp.float64(0.0), wp.float64(0.0))
+    e[k] = wp.float64(1.0)
+    f = global_end_forces(
+        e[0], e[1], e[2], e[3], e[4], e[5], geom[s, 0], geom[s, 1], geom[s, 2], geom[s, 3], geom[s, 4], geom[s, 5]
+    )
+    for r in range(6):
+        out[s, r, k] = f[r]
+
+
+@wp.kernel
+def segment_response(
+    dofs: wp.array2d(dtype=wp.int32),
+    geom: wp.array2d(dtype=Any),
+    split: wp.array2d(dtype=Any),
+    x: wp.array(dtype=Any),
+    affine: wp.array2d(dtype=Any),
+    gamma: Any,
+    forces: wp.array2d(dtype=Any),
+    energy: wp.array2d(dtype=Any),
+):
+    """Local end forces (m, 6) and energy split (m, 3: stretch, bend, shear).
+
+    With N the axial force, V the shear force and m1, m2 the end moments
+    (M linear along the segment)::
+
+        stretch = N² ℓ / (2μ)
+        bend    = ℓ (m1² − m1 m2 + m2²) / (6κ) − V² ℓ³ Φ_q / (24κ)
+        shear   = V² ℓ³ Φ_s / (24κ)
+
+    Φ_q is the bending under-integration of the one-point-shear chain (1/n²),
+    Φ_s the shear flexibility (12κ/(G_s ℓ²), Abaqus-scaled where asked), so
+    the three parts sum to ½ dᵀ k d and equal the sums over explicit elements.
+    """
+    s = wp.tid()
+    cs = geom[s, 0]
+    sn = geom[s, 1]
+    ell = geom[s, 2]
+    dx1 = gather(x, dofs[s, 0]) + gamma * affine[s, 0]
+    dy1 = gather(x, dofs[s, 1]) + gamma * affine[s, 1]
+    t1 = gather(x, dofs[s, 2]) + gamma * affine[s, 2]
+    dx2 = gather(x, dofs[s, 3]) + gamma * affine[s, 3]
+    dy2 = gather(x, dofs[s, 4]) + gamma * affine[s, 4]
+    t2 = gather(x, dofs[s, 5]) + gamma * affine[s, 5]
+    u1 = cs * dx1 + sn * dy1
+    v1 = -sn * dx1 + cs * dy1
+    u2 = cs * dx2 + sn * dy2
+    v2 = -sn * dx2 + cs * dy2
+    f = local_end_forces(u1, v1, t1, u2, v2, t2, ell, geom[s, 3], geom[s, 4], geom[s, 5])
+    for k in range(6):
+        forces[s, k] = f[k]
+    mu = split[s, 0]
+    kappa = split[s, 1]
+    n = f[3]
+    v = f[1]
+    m1 = f[2]
+    m2 = f[5]
+    stretch = n * n * ell / (type(ell)(2.0) * mu)
+    l3v2 = v * v * ell * ell * ell / (type(ell)(24.0) * kappa)
+    bend = ell * (m1 * m1 - m1 * m2 + m2 * m2) / (type(ell)(6.0) * kappa) - l3v2 * split[s, 3]
+    energy[s, 0] = stretch
+    energy[s, 1] = bend
+    energy[s, 2] = l3v2 * split[s, 2]
+
+
+def _register_overloads() -> None:
+    for T in (wp.float32, wp.float64):
+        a2 = wp.array2d(dtype=T)
+        a1 = wp.array(dtype=T)
+        i2 = wp.array2d(dtype=wp.int32)
+        wp.overload(apply_stiffness, {"dofs": i2, "geom": a2, "x": a1, "y": a1})
+        wp.overload(
+            apply_stiffness_affine,
+            {"dofs": i2, "geom": a2, "x": a1, "affine": a2, "alpha_x": T, "alpha_a": T, "y": a1},
+        )
+        wp.overload(
+            segment_response,
+            {"dofs": i2, "geom": a2, "split": a2, "x": a1, "affine": a2, "gamma": T, "forces": a2, "energy": a2},
+        )
+
+
+_register_overloads()

@@ -1,0 +1,124 @@
+"""Direct sparse solve: the reference every iterative result is judged against.
+
+K is assembled from the element matrices produced by the Warp element kernel
+(the same definition the matrix-free path uses). The factorisation is
+CHOLMOD (scikit-sparse, optional extra ``warpfibre[cholmod]``) when installed,
+else SciPy's SuperLU. Optional iterative refinement polishes the answer at
+extreme stiffness contrasts, where even a float64 factorisation is not exact.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from ..errors import NetworkCannotBearShear
+from ..model.network_model import NetworkModel
+
+try:  # optional: CHOLMOD
+    from sksparse.cholmod import CholmodNotPositiveDefiniteError, cholesky  # type: ignore
+
+    HAVE_CHOLMOD = True
+except Exception:  # pragma: no cover - depends on the machine
+    HAVE_CHOLMOD = False
+
+
+def assemble_stiffness(model: NetworkModel, element_matrices: np.ndarray) -> sp.csr_matrix:
+    """Sparse symmetric K (n_dof x n_dof, CSR) from (m, 6, 6) element matrices."""
+    sd = model.dofs.segment_dofs.astype(np.int64)
+    rows = np.broadcast_to(sd[:, :, None], element_matrices.shape)
+    cols = np.broadcast_to(sd[:, None, :], element_matrices.shape)
+    keep = (rows >= 0) & (cols >= 0)
+    n = model.n_dof
+    k = sp.coo_matrix((element_matrices[keep], (rows[keep], cols[keep])), shape=(n, n)).tocsr()
+    k.sum_duplicates()
+    return k
+
+
+def assemble_load(model: NetworkModel, element_matrices: np.ndarray, gamma: float) -> np.ndarray:
+    """f = −Σ_s P_sᵀ k_s (γ a_s) over free DOFs (a_s: affine end displacements)."""
+    fe = -np.einsum("sij,sj->si", element_matrices, gamma * model.affine)
+    sd = model.dofs.segment_dofs
+    keep = sd >= 0
+    return np.bincount(sd[keep], weights=fe[keep], minlength=model.n_dof)
+
+
+@dataclass
+class DirectFactor:
+    """A factorisation of K that can solve many right-hand sides (a sweep reuses it)."""
+
+    k: sp.csr_matrix
+    method: str
+    factor_seconds: float
+    _solve: object
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        return np.asarray(self._solve(b), dtype=np.float64)
+
+
+def factorize(k: sp.csr_matrix, method: str = "auto") -> DirectFactor:
+    """Factorise K with ``cholmod`` (if installed), ``superlu`` or ``auto``.
+
+    A singular K (zero pivot) raises NetworkCannotBearShear("mechanism").
+    """
+    t0 = time.perf_counter()
+    if method == "auto":
+        method = "cholmod" if HAVE_CHOLMOD else "superlu"
+    if method == "cholmod":
+        if not HAVE_CHOLMOD:
+            raise ImportError("CHOLMOD requested but scikit-sparse is not installed (pip install 'warpfibre[cholmod]')")
+        try:
+            f = cholesky(sp.csc_matrix(k))
+        except CholmodNotPositiveDefiniteError as e:  # pragma: no cover
+            raise NetworkCannotBearShear("mechanism", f"K is not positive definite: {e}") from None
+        return DirectFactor(k, "cholmod", time.perf_counter() - t0, f)
+    if method != "superlu":
+        raise ValueError(f"direct method={method!r}: must be 'auto', 'cholmod' or 'superlu'")
+    try:
+        lu = spla.splu(sp.csc_matrix(k), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                       options={"SymmetricMode": True})
+    except RuntimeError as e:
+        raise NetworkCannotBearShear("mechanism", f"stiffness matrix is singular ({e})") from None
+    # a zero-energy mode shows as a pivot at round-off of its own diagonal entry
+    ratio = np.abs(lu.U.diagonal()) / np.abs(k.diagonal()[lu.perm_c])
+    if ratio.min() <= 1e-13:
+        raise NetworkCannotBearShear(
+            "mechanism",
+            "stiffness matrix is numerically singular (zero-energy modes besides those pinned)",
+            {"min_pivot_ratio": float(ratio.min())},
+        )
+    return DirectFactor(k, "superlu", time.perf_counter() - t0, lu.solve)
+
+
+def solve_direct(
+    k: sp.csr_matrix, f: np.ndarray, factor: DirectFactor | None = None, refine: int = 2
+) -> tuple[np.ndarray, dict]:
+    """Solve K x = f directly, with up to ``refine`` steps of iterative refinement.
+
+    Returns x and an info dict (method, factor/solve seconds, relative residual).
+    """
+    factor = factor or factorize(k)
+    t0 = time.perf_counter()
+    x = factor.solve(f)
+    fnorm = float(np.linalg.norm(f)) or 1.0
+    r = f - k @ x
+    history = [float(np.linalg.norm(r)) / fnorm]
+    for _ in range(refine):
+        x = x + factor.solve(r)
+        r = f - k @ x
+        history.append(float(np.linalg.norm(r)) / fnorm)
+    if not np.all(np.isfinite(x)):
+        raise NetworkCannotBearShear("mechanism", "direct solve produced non-finite values (singular K)")
+    info = {
+        "method": f"direct-{factor.method}",
+        "factor_seconds": factor.factor_seconds,
+        "solve_seconds": time.perf_counter() - t0,
+        "relative_residual": history[-1],
+        "residual_history": history,
+        "iterations": 0,
+    }
+    return x, info

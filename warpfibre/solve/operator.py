@@ -1,0 +1,138 @@
+"""The stiffness operator on a Warp device: K·x, load, residual, segment response.
+
+:class:`StiffnessOperator` uploads a :class:`~warpfibre.model.NetworkModel`
+once and exposes the kernels of ``warpfibre.kernels.beam`` as methods. It is
+the only place the solvers touch Warp arrays of the model, and it works the
+same on ``cpu`` and ``cuda`` devices, in float64 or float32.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import warp as wp
+
+from ..errors import InputError
+from ..model.network_model import NetworkModel
+
+PRECISIONS = {"float64": (wp.float64, np.float64), "float32": (wp.float32, np.float32)}
+
+_initialised = False
+
+
+def init_warp() -> None:
+    """Initialise Warp once, quietly; the kernel cache honours WARP_CACHE_PATH."""
+    global _initialised
+    if _initialised:
+        return
+    wp.config.quiet = True
+    cache = os.environ.get("WARP_CACHE_PATH")
+    if cache:
+        wp.config.kernel_cache_dir = cache
+    wp.init()
+    _initialised = True
+
+
+def resolve_device(device: str | None) -> str:
+    """'cpu', 'cuda', 'cuda:N' or None/'auto' (CUDA if available, else CPU)."""
+    init_warp()
+    if device in (None, "auto"):
+        return "cuda:0" if wp.is_cuda_available() else "cpu"
+    if not isinstance(device, str):
+        raise InputError(f"device={device!r}: must be 'cpu', 'cuda', 'cuda:N' or 'auto'")
+    if device.startswith("cuda"):
+        if not wp.is_cuda_available():
+            raise InputError(f"device={device!r}: no CUDA device is available (use 'cpu' or 'auto')")
+        return "cuda:0" if device == "cuda" else device
+    if device != "cpu":
+        raise InputError(f"device={device!r}: must be 'cpu', 'cuda', 'cuda:N' or 'auto'")
+    return device
+
+
+def beam_kernels():
+    init_warp()
+    from ..kernels import beam
+
+    return beam
+
+
+class StiffnessOperator:
+    """Matrix-free K of a network model on one device.
+
+    model: the network model; device: Warp device string; precision:
+    ``"float64"`` or ``"float32"`` (storage and arithmetic of the kernels).
+    Vectors are Warp arrays of length ``n_dof`` and the operator's dtype.
+    """
+
+    def __init__(self, model: NetworkModel, device: str | None = "cpu", precision: str = "float64"):
+        if precision not in PRECISIONS:
+            raise InputError(f"precision={precision!r}: must be one of {', '.join(PRECISIONS)}")
+        self.model = model
+        self.device = resolve_device(device)
+        self.precision = precision
+        self.wp_dtype, self.np_dtype = PRECISIONS[precision]
+        self.kernels = beam_kernels()
+        self.n = model.n_dof
+        self.m = model.n_segments
+        self.dofs = wp.array(model.dofs.segment_dofs, dtype=wp.int32, device=self.device)
+        self.geom = wp.array(model.geom.astype(self.np_dtype), dtype=self.wp_dtype, device=self.device)
+        self.split = wp.array(model.split.astype(self.np_dtype), dtype=self.wp_dtype, device=self.device)
+        self.affine = wp.array(model.affine.astype(self.np_dtype), dtype=self.wp_dtype, device=self.device)
+
+    # ---------------------------------------------------------------- vectors
+    def zeros(self) -> wp.array:
+        return wp.zeros(self.n, dtype=self.wp_dtype, device=self.device)
+
+    def asarray(self, x: np.ndarray) -> wp.array:
+        return wp.array(np.asarray(x, dtype=self.np_dtype), dtype=self.wp_dtype, device=self.device)
+
+    # ------------------------------------------------------------- operations
+    def matvec(self, x: wp.array, y: wp.array) -> wp.array:
+        """y = K x (y is overwritten)."""
+        y.zero_()
+        wp.launch(self.kernels.apply_stiffness, dim=self.m, inputs=[self.dofs, self.geom, x, y], device=self.device)
+        return y
+
+    def _affine_apply(self, x: wp.array, alpha_x: float, alpha_a: float, y: wp.array) -> wp.array:
+        y.zero_()
+        T = self.wp_dtype
+        wp.launch(
+            self.kernels.apply_stiffness_affine,
+            dim=self.m,
+            inputs=[self.dofs, self.geom, x, self.affine, T(alpha_x), T(alpha_a), y],
+            device=self.device,
+        )
+        return y
+
+    def load(self, gamma: float, out: wp.array | None = None) -> wp.array:
+        """f = −K_fp · (γ u_aff): the load on free DOFs from the affine field."""
+        out = self.zeros() if out is None else out
+        if not hasattr(self, "_zero"):
+            self._zero = self.zeros()
+        return self._affine_apply(self._zero, 0.0, -gamma, out)
+
+    def residual(self, x: wp.array, gamma: float, out: wp.array | None = None) -> wp.array:
+        """r = f − K x."""
+        out = self.zeros() if out is None else out
+        return self._affine_apply(x, -1.0, -gamma, out)
+
+    def response(self, x: wp.array, gamma: float) -> tuple[np.ndarray, np.ndarray]:
+        """Per-segment local end forces (m, 6) and energy split (m, 3), float64 numpy."""
+        T = self.wp_dtype
+        forces = wp.zeros((self.m, 6), dtype=T, device=self.device)
+        energy = wp.zeros((self.m, 3), dtype=T, device=self.device)
+        wp.launch(
+            self.kernels.segment_response,
+            dim=self.m,
+            inputs=[self.dofs, self.geom, self.split, x, self.affine, T(gamma), forces, energy],
+            device=self.device,
+        )
+        return forces.numpy().astype(np.float64), energy.numpy().astype(np.float64)
+
+    def element_matrices(self) -> np.ndarray:
+        """(m, 6, 6) float64 global-frame segment stiffness matrices (from the same element)."""
+        geom = wp.array(self.model.geom, dtype=wp.float64, device=self.device)
+        out = wp.zeros((self.m, 6, 6), dtype=wp.float64, device=self.device)
+        wp.launch(self.kernels.element_matrices, dim=(self.m, 6), inputs=[geom, out], device=self.device)
+        return out.numpy()

@@ -1,0 +1,168 @@
+"""``shear()``: one small simple-shear solve of a network, end to end.
+
+geometry (Network) → model (build_model) → solve (direct / pcg) → response
+(energies, forces, moduli). Only the outputs asked for are computed.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterable
+
+import numpy as np
+
+from ..errors import InputError
+from ..geometry.network import Network
+from ..model.beam import BeamOptions
+from ..model.network_model import NetworkModel, build_model
+from .direct import assemble_load, assemble_stiffness, factorize, solve_direct
+from .operator import StiffnessOperator
+from .results import EnergyBreakdown, ShearResult, affine_modulus, stress_modulus, wall_modulus
+
+SOLVERS = ("auto", "direct", "pcg")
+OUTPUTS = ("segment_energy", "segment_forces", "displacement")
+
+
+def _check_gamma(gamma: float) -> float:
+    try:
+        g = float(gamma)
+    except (TypeError, ValueError):
+        raise InputError(f"gamma={gamma!r}: must be a finite non-zero number") from None
+    if not np.isfinite(g) or g == 0.0:
+        raise InputError(f"gamma={gamma!r}: must be a finite non-zero number")
+    return g
+
+
+def choose_solver(model: NetworkModel, device: str) -> str:
+    """``auto``: direct on the CPU (Warp's CPU backend runs kernels on one thread,
+    a sparse Cholesky/LU wins there at every size we measured); PCG on CUDA for
+    systems large enough to amortise the launch overheads."""
+    if device.startswith("cuda") and model.n_dof >= 20_000:
+        return "pcg"
+    return "direct"
+
+
+def solve_model(
+    model: NetworkModel,
+    gamma: float,
+    solver: str = "auto",
+    device: str | None = "cpu",
+    precision: str = "float64",
+    outputs: Iterable[str] = OUTPUTS,
+    **solver_options,
+) -> ShearResult:
+    """Solve an already built model (lets a sweep reuse the model/preconditioner)."""
+    gamma = _check_gamma(gamma)
+    outputs = tuple(outputs)
+    for o in outputs:
+        if o not in OUTPUTS:
+            raise InputError(f"outputs: unknown output {o!r}; choose from {', '.join(OUTPUTS)}")
+    if solver not in SOLVERS:
+        raise InputError(f"solver={solver!r}: must be one of {', '.join(SOLVERS)}")
+    op = StiffnessOperator(model, device=device, precision=precision if solver != "direct" else "float64")
+    if solver == "auto":
+        solver = choose_solver(model, op.device)
+    t0 = time.perf_counter()
+    if model.n_dof == 0:  # every DOF prescribed: the affine field is the answer
+        w, info = np.zeros(0), {"method": "none (no free DOFs)", "iterations": 0}
+    elif solver == "direct":
+        if precision != "float64":
+            raise InputError(f"precision={precision!r}: the direct solver works in float64 only")
+        ke = op.element_matrices()
+        k = assemble_stiffness(model, ke)
+        f = assemble_load(model, ke, gamma)
+        factor = solver_options.pop("factor", None) or factorize(k, solver_options.pop("method", "auto"))
+        w, info = solve_direct(k, f, factor=factor, refine=solver_options.pop("refine", 2))
+        if solver_options:
+            raise InputError(f"unknown direct solver options: {sorted(solver_options)}")
+    else:
+        from .pcg import solve_pcg  # the matrix-free path
+
+        w, info = solve_pcg(op, gamma, **solver_options)
+    info["seconds"] = time.perf_counter() - t0
+    info["device"] = op.device
+    info["n_dof"] = model.n_dof
+    return response(model, op, w, gamma, info, outputs)
+
+
+def response(
+    model: NetworkModel,
+    op: StiffnessOperator,
+    w: np.ndarray,
+    gamma: float,
+    info: dict,
+    outputs: Iterable[str] = OUTPUTS,
+) -> ShearResult:
+    """Energies, forces, moduli and fields of the fluctuation ``w`` (free DOFs)."""
+    outputs = tuple(outputs)
+    # the response is always evaluated in float64 (cheap, one pass)
+    op64 = op if op.precision == "float64" else StiffnessOperator(model, device=op.device)
+    local_forces, seg_energy = op64.response(op64.asarray(w), gamma)
+    energy = EnergyBreakdown.from_segments(seg_energy, model.family)
+    net = model.network
+    area = net.area
+    G = 2.0 * energy.total / (gamma**2 * area)
+    displacement = None
+    if "displacement" in outputs:
+        nd = model.dofs.node_dofs
+        displacement = gamma * model.node_affine()
+        wpad = np.append(np.asarray(w, dtype=np.float64), 0.0)  # index -1 -> the appended zero
+        displacement += wpad[nd]
+    return ShearResult(
+        gamma=gamma,
+        energy=energy,
+        segment_energy=seg_energy if "segment_energy" in outputs else None,
+        segment_forces=local_forces[:, [3, 1, 2, 5]] if "segment_forces" in outputs else None,
+        displacement=displacement,
+        G=G,
+        G_affine=affine_modulus(model),
+        G_wall=wall_modulus(model, local_forces, gamma),
+        G_stress=stress_modulus(model, local_forces, gamma),
+        solver=info,
+        model=model,
+        fluctuation=np.asarray(w),
+    )
+
+
+def shear(
+    network: Network,
+    gamma: float = 1e-5,
+    mu: float = 1.0,
+    kappa: float = 1e-6,
+    *,
+    boundary: str = "walls",
+    joints: str = "welded",
+    element: str = "b21",
+    elements_per_segment: int = 4,
+    shear_ratio: float = 0.5,
+    solver: str = "auto",
+    device: str | None = "cpu",
+    precision: str = "float64",
+    outputs: Iterable[str] = OUTPUTS,
+    prune_floating: bool = True,
+    **solver_options,
+) -> ShearResult:
+    """Small simple shear γ of ``network``; returns a :class:`ShearResult`.
+
+    mu, kappa: absolute stretching (EA, force) and bending (EI, force x
+    length²) stiffness of the *base* fibres. The inclusion carries its own
+    absolute values (set by :meth:`Network.with_inclusion`), and per-segment
+    arrays of a user network (``network.mu`` / ``network.kappa``, NaN = default)
+    override both.
+    boundary: ``"walls"`` (clamped bottom, top moved by γH, x-periodic; a fully
+    periodic network is cut at y = 0, H) or ``"lees_edwards"`` (fully periodic).
+    joints: ``"welded"`` or ``"hinged"`` (base cross-links of Mikado networks).
+    element / elements_per_segment / shear_ratio: see :class:`BeamOptions`.
+    solver: ``"direct"`` (SuperLU, CHOLMOD if installed), ``"pcg"``
+    (matrix-free preconditioned CG on Warp) or ``"auto"``.
+    device: ``"cpu"``, ``"cuda"``, ``"cuda:N"`` or ``"auto"``; precision:
+    ``"float64"`` or ``"float32"`` (PCG only).
+    outputs: which per-segment / per-node fields to keep (energies and moduli
+    are always returned): any of ``segment_energy``, ``segment_forces``,
+    ``displacement``.
+    solver_options: passed to the solver (e.g. ``rtol``, ``preconditioner``
+    for PCG; ``method``, ``refine`` for direct).
+    """
+    beam = BeamOptions(element=element, elements_per_segment=elements_per_segment, shear_ratio=shear_ratio)
+    model = build_model(network, mu, kappa, boundary=boundary, joints=joints, beam=beam, prune_floating=prune_floating)
+    return solve_model(model, gamma, solver=solver, device=device, precision=precision, outputs=outputs, **solver_options)
