@@ -102,6 +102,21 @@ class ShearResult:
     def G_over_affine(self) -> float:
         return self.G / self.G_affine
 
+    def segment_end_displacements(self) -> np.ndarray:
+        """(m, 6) global (u_x, u_y, θ) at ends 1 and 2 of each segment, affine part included.
+
+        End 2's x displacement includes the Lees–Edwards image offset γ H.
+        """
+        sd = self.model.dofs.segment_dofs
+        wpad = np.append(np.asarray(self.fluctuation, dtype=np.float64), 0.0)
+        return self.gamma * self.model.affine + wpad[sd]
+
+    def interior_displacements(self) -> np.ndarray:
+        """(m, n−1, 3) displacements of the interior element nodes of each segment (on request)."""
+        from ..model.interior import recover_interior
+
+        return recover_interior(self.model, self.segment_end_displacements())
+
     def summary(self) -> dict:
         return {
             **self.energy.as_dict(),
