@@ -1,1 +1,46 @@
 """Geometry: periodic box arithmetic, network generators, inclusion insertion, cleanup, I/O, statistics."""
+
+from .cleanup import (
+    LoadPathReport,
+    clusters,
+    cut_walls,
+    load_path_report,
+    prune_dangling,
+    remove_floating_clusters,
+)
+from .inclusion import insert_inclusion
+from .io import load_network, save_network
+from .mikado import crossings_for_l_over_lc, expected_l_over_lc, mikado, n_fibres_for
+from .network import BASE, BOTTOM, INCLUSION, INTERIOR, SIDE, TOP, Network
+from .stats import NetworkStats, network_stats
+from .user import network_from_arrays, validate_network
+from .voronoi import triangular_lattice_seeds, voronoi
+
+__all__ = [
+    "Network",
+    "BASE",
+    "INCLUSION",
+    "INTERIOR",
+    "BOTTOM",
+    "TOP",
+    "SIDE",
+    "mikado",
+    "n_fibres_for",
+    "crossings_for_l_over_lc",
+    "expected_l_over_lc",
+    "voronoi",
+    "triangular_lattice_seeds",
+    "insert_inclusion",
+    "cut_walls",
+    "prune_dangling",
+    "clusters",
+    "load_path_report",
+    "LoadPathReport",
+    "remove_floating_clusters",
+    "network_from_arrays",
+    "validate_network",
+    "save_network",
+    "load_network",
+    "network_stats",
+    "NetworkStats",
+]

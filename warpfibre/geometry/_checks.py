@@ -1,0 +1,53 @@
+"""Argument checks shared by the geometry generators (messages name field and value)."""
+
+from __future__ import annotations
+
+import numbers
+
+import numpy as np
+
+from ..errors import InputError
+
+
+def positive_int(name: str, value, minimum: int = 1) -> int:
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (numbers.Integral, np.integer)):
+        if isinstance(value, (float, np.floating)) and np.isfinite(value) and float(value).is_integer():
+            value = int(value)
+        else:
+            raise InputError(f"{name}: must be an integer >= {minimum}, got {value!r}")
+    value = int(value)
+    if value < minimum:
+        raise InputError(f"{name}: must be an integer >= {minimum}, got {value!r}")
+    return value
+
+
+def positive_float(name: str, value) -> float:
+    if isinstance(value, (bool, np.bool_)):
+        raise InputError(f"{name}: must be a positive finite number, got {value!r}")
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise InputError(f"{name}: must be a positive finite number, got {value!r}") from None
+    if not np.isfinite(v) or v <= 0.0:
+        raise InputError(f"{name}: must be a positive finite number, got {value!r}")
+    return v
+
+
+def finite_float(name: str, value) -> float:
+    if isinstance(value, (bool, np.bool_)):
+        raise InputError(f"{name}: must be a finite number, got {value!r}")
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise InputError(f"{name}: must be a finite number, got {value!r}") from None
+    if not np.isfinite(v):
+        raise InputError(f"{name}: must be a finite number, got {value!r}")
+    return v
+
+
+def seed_value(name: str, value):
+    if value is None:
+        return None
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (numbers.Integral, np.integer)) or int(value) < 0:
+        raise InputError(f"{name}: must be None or a non-negative integer, got {value!r}")
+    return int(value)

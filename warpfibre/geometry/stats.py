@@ -1,0 +1,90 @@
+"""Network statistics: segment lengths, l_c, coordination, line density.
+
+Two mean-segment-length definitions (REFERENCES.md):
+
+* ``l_c`` -- mean length of the *base* segments present in the network (for
+  generated networks: after dangling-end removal). This is the seed paper's
+  definition and the one to use for l_b / l_c, mu_c, kappa_c.
+* ``l_c_crossings`` -- Mikado only: ``L / nu`` with ``nu`` the mean number of
+  crossings per fibre before pruning (Head et al.); NaN otherwise.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from .network import BASE, Network
+
+__all__ = ["NetworkStats", "network_stats"]
+
+
+@dataclass(frozen=True)
+class NetworkStats:
+    """Summary statistics of a network (see :func:`network_stats`)."""
+
+    n_nodes: int
+    n_segments: int
+    n_base_segments: int
+    n_fibres: int
+    l_c: float
+    l_c_crossings: float
+    length_cv: float
+    total_base_length: float
+    line_density: float
+    crossings_per_fibre: float
+    length_hist_counts: np.ndarray
+    length_hist_edges: np.ndarray
+    coordination_values: np.ndarray
+    coordination_counts: np.ndarray
+    mean_coordination: float
+    width: float
+    height: float
+
+    def as_dict(self) -> dict:
+        """Plain-Python dict (arrays as lists), e.g. for JSON / zarr attributes."""
+        d = asdict(self)
+        for k, v in d.items():
+            if isinstance(v, np.ndarray):
+                d[k] = v.tolist()
+        return d
+
+
+def network_stats(net: Network, bins: int = 50) -> NetworkStats:
+    """Statistics of ``net``: counts, l_c (mean base segment length), l_c_crossings (Mikado L/nu),
+    segment-length histogram (``bins`` bins over [0, max]), coordination histogram, line density
+    (total base segment length / area), crossings per fibre (Mikado, from ``meta``), coefficient
+    of variation of base segment lengths and number of distinct fibres."""
+    lens = net.segment_lengths()
+    base = net.family == BASE
+    bl = lens[base]
+    nb = int(bl.size)
+    l_c = float(bl.mean()) if nb else float("nan")
+    cv = float(bl.std() / bl.mean()) if nb > 1 else float("nan")
+    hi = float(lens.max()) if lens.size else 1.0
+    counts, edges = np.histogram(lens, bins=bins, range=(0.0, hi if hi > 0 else 1.0))
+    coord = net.coordination()
+    cvals, ccounts = np.unique(coord, return_counts=True)
+    nu = float(net.meta.get("crossings_per_fibre", float("nan")))
+    L = float(net.meta.get("length", float("nan"))) if net.kind == "mikado" else float("nan")
+    lcx = L / nu if (np.isfinite(nu) and nu > 0 and np.isfinite(L)) else float("nan")
+    return NetworkStats(
+        n_nodes=net.n_nodes,
+        n_segments=net.n_segments,
+        n_base_segments=nb,
+        n_fibres=int(np.unique(net.fibre).size),
+        l_c=l_c,
+        l_c_crossings=lcx,
+        length_cv=cv,
+        total_base_length=float(bl.sum()),
+        line_density=float(bl.sum() / net.area),
+        crossings_per_fibre=nu,
+        length_hist_counts=counts,
+        length_hist_edges=edges,
+        coordination_values=cvals.astype(np.int64),
+        coordination_counts=ccounts.astype(np.int64),
+        mean_coordination=float(coord.mean()) if coord.size else float("nan"),
+        width=float(net.width),
+        height=float(net.height),
+    )
