@@ -27,16 +27,14 @@ except Exception:  # pragma: no cover - depends on the machine
     HAVE_CHOLMOD = False
 
 
-def assemble_stiffness(model: NetworkModel, element_matrices: np.ndarray) -> sp.csr_matrix:
-    """Sparse symmetric K (n_dof x n_dof, CSR) from (m, 6, 6) element matrices."""
+def assemble_stiffness(model: NetworkModel, element_matrices: np.ndarray) -> sp.csc_matrix:
+    """Sparse symmetric K (n_dof x n_dof, CSC) from (m, 6, 6) element matrices."""
     sd = model.dofs.segment_dofs.astype(np.int64)
     rows = np.broadcast_to(sd[:, :, None], element_matrices.shape)
     cols = np.broadcast_to(sd[:, None, :], element_matrices.shape)
     keep = (rows >= 0) & (cols >= 0)
     n = model.n_dof
-    k = sp.coo_matrix((element_matrices[keep], (rows[keep], cols[keep])), shape=(n, n)).tocsr()
-    k.sum_duplicates()
-    return k
+    return sp.coo_matrix((element_matrices[keep], (rows[keep], cols[keep])), shape=(n, n)).tocsc()
 
 
 def assemble_load(model: NetworkModel, element_matrices: np.ndarray, gamma: float) -> np.ndarray:
@@ -72,14 +70,14 @@ def factorize(k: sp.csr_matrix, method: str = "auto") -> DirectFactor:
         if not HAVE_CHOLMOD:
             raise ImportError("CHOLMOD requested but scikit-sparse is not installed (pip install 'warpfibre[cholmod]')")
         try:
-            f = cholesky(sp.csc_matrix(k))
+            f = cholesky(k if sp.isspmatrix_csc(k) else sp.csc_matrix(k))
         except CholmodNotPositiveDefiniteError as e:  # pragma: no cover
             raise NetworkCannotBearShear("mechanism", f"K is not positive definite: {e}") from None
         return DirectFactor(k, "cholmod", time.perf_counter() - t0, f)
     if method != "superlu":
         raise ValueError(f"direct method={method!r}: must be 'auto', 'cholmod' or 'superlu'")
     try:
-        lu = spla.splu(sp.csc_matrix(k), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+        lu = spla.splu(k if sp.isspmatrix_csc(k) else sp.csc_matrix(k), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
                        options={"SymmetricMode": True})
     except RuntimeError as e:
         raise NetworkCannotBearShear("mechanism", f"stiffness matrix is singular ({e})") from None
@@ -95,9 +93,13 @@ def factorize(k: sp.csr_matrix, method: str = "auto") -> DirectFactor:
 
 
 def solve_direct(
-    k: sp.csr_matrix, f: np.ndarray, factor: DirectFactor | None = None, refine: int = 2
+    k: sp.spmatrix, f: np.ndarray, factor: DirectFactor | None = None, refine: int = 2, refine_above: float = 1e-12
 ) -> tuple[np.ndarray, dict]:
     """Solve K x = f directly, with up to ``refine`` steps of iterative refinement.
+
+    Refinement steps are taken only while the relative residual exceeds
+    ``refine_above`` (at extreme stiffness contrasts a float64 factorisation
+    leaves residuals well above round-off; elsewhere refinement is skipped).
 
     Returns x and an info dict (method, factor/solve seconds, relative residual).
     """
@@ -108,9 +110,15 @@ def solve_direct(
     r = f - k @ x
     history = [float(np.linalg.norm(r)) / fnorm]
     for _ in range(refine):
-        x = x + factor.solve(r)
-        r = f - k @ x
-        history.append(float(np.linalg.norm(r)) / fnorm)
+        if history[-1] <= refine_above:
+            break
+        x_new = x + factor.solve(r)
+        r_new = f - k @ x_new
+        rel = float(np.linalg.norm(r_new)) / fnorm
+        if not rel < history[-1]:  # refinement stopped helping
+            break
+        x, r = x_new, r_new
+        history.append(rel)
     if not np.all(np.isfinite(x)):
         raise NetworkCannotBearShear("mechanism", "direct solve produced non-finite values (singular K)")
     info = {
