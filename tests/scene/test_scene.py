@@ -1,0 +1,143 @@
+"""Scene schema: loading, defaults, sweep expansion, and one clear message per bad input."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from warpfibre.scene import SceneError, default_scene, load_scene
+
+BASE = """
+[network]
+kind = "voronoi"
+[network.voronoi]
+width_over_lc = 12.0
+[inclusion]
+length_over_lc = 5.0
+angle_deg = 30.0
+mu_ratio = 1e3
+lb_ratio = 1e3
+[materials]
+lb_over_lc = 1e-2
+"""
+
+
+def problems(text: str) -> list[str]:
+    with pytest.raises(SceneError) as exc:
+        load_scene(text)
+    return exc.value.problems
+
+
+def test_defaults_and_resolution():
+    s = load_scene(BASE)
+    assert s.n_points == 1 and s.n_realisations == 1 and s.outputs == ("energies",)
+    cfg = s.point_config(0)
+    assert cfg["loading"] == {"gamma": 1e-5, "boundary": "walls"}
+    assert cfg["model"]["elements_per_segment"] == 4 and cfg["solver"]["method"] == "auto"
+    net = cfg["network_resolved"]
+    assert net["n_seeds"] == round((2 * 12 / 3) ** 2) and net["width"] == 12.0
+    assert math.isclose(net["l_c_nominal"], 1.0, rel_tol=1e-2)
+    assert s.seed(3) == 3
+
+
+def test_mikado_units_of_lc():
+    s = load_scene("""
+[network]
+kind = "mikado"
+[network.mikado]
+l_over_lc = 10.0
+width_over_length = 2.5
+[materials]
+kappa = 1e-6
+""")
+    net = s.networks[0]
+    assert net["length"] == 10.0 and net["width"] == 25.0 and net["n_fibres"] > 10
+    assert math.isclose(net["l_c_nominal"], 1.0, rel_tol=2e-2)
+
+
+def test_sweep_product_zip_and_ranges():
+    s = load_scene(BASE + """
+[sweep]
+"inclusion.angle_deg" = {start = 0, stop = 90, num = 3}
+"inclusion.mu_ratio" = {start = 1e1, stop = 1e3, num = 3, log = true}
+""")
+    assert s.n_points == 9
+    assert [p["inclusion.angle_deg"] for p in s.points[:3]] == [0.0, 0.0, 0.0]
+    assert [p["inclusion.mu_ratio"] for p in s.points[:3]] == pytest.approx([10.0, 100.0, 1000.0])
+    z = load_scene(BASE + """
+[sweep]
+mode = "zip"
+inclusion.angle_deg = [0, 45]
+materials.lb_over_lc = [1e-2, 1e-3]
+""")
+    assert z.n_points == 2 and z.points[1] == {"inclusion.angle_deg": 45.0, "materials.lb_over_lc": 1e-3}
+    assert z.point_config(1)["materials"]["lb_over_lc"] == 1e-3
+
+
+def test_axis_form_sweeps_network_kind():
+    s = default_scene()
+    kinds = {s.point_config(i)["network_resolved"]["kind"] for i in range(s.n_points)}
+    assert kinds == {"voronoi", "mikado"} and s.n_points == 14
+    assert s.fingerprint == default_scene().fingerprint
+
+
+def test_unknown_keys_with_did_you_mean():
+    p = problems(BASE.replace("lb_over_lc = 1e-2", "lb_over_lc = 1e-2\nkapa = 1.0") + "\n[loadng]\ngamma = 1e-5\n")
+    assert any("materials.kapa: unknown key; did you mean 'kappa'?" in x for x in p)
+    assert any("loadng: unknown section; did you mean 'loading'?" in x for x in p)
+
+
+def test_wrong_types_and_ranges():
+    p = problems(BASE.replace("mu_ratio = 1e3", 'mu_ratio = "big"') + '\n[model]\nelements_per_segment = 0\njoints = "hinge"\n')
+    assert any(x.startswith('inclusion.mu_ratio = "big": must be a number') for x in p)
+    assert any(x.startswith("model.elements_per_segment = 0: must be >= 1") for x in p)
+    assert any("model.joints = \"hinge\"" in x and "did you mean 'hinged'" in x for x in p)
+    p = problems(BASE.replace("lb_over_lc = 1e-2", "lb_over_lc = -1.0"))
+    assert p == ["materials.lb_over_lc = -1.0: must be > 0"]
+
+
+def test_inconsistent_values():
+    p = problems(BASE.replace("length_over_lc = 5.0", "length_over_lc = 50.0"))
+    assert len(p) == 1 and p[0].startswith("inclusion.length_over_lc = 50.0") and "longer than the box" in p[0]
+    p = problems(BASE.replace("lb_ratio = 1e3", "lb_ratio = 1e3\nkappa_ratio = 1e6"))
+    assert p == ["inclusion: give only one of kappa, kappa_ratio, lb_ratio, got kappa_ratio = 1000000.0, lb_ratio = 1000.0"]
+    p = problems(BASE + '\n[model]\njoints = "hinged"\n')
+    assert "hinged cross-links need a mikado" in p[0]
+    p = problems(BASE + '\n[solver]\nprecision = "float32"\n')
+    assert "needs solver.method = \"pcg\"" in p[0]
+    p = problems(BASE.replace("[materials]\nlb_over_lc = 1e-2", "[materials]\nmu = 1.0"))
+    assert p == ["materials: give one of kappa, lb, lb_over_lc"]
+
+
+def test_sweep_problems():
+    p = problems(BASE + '\n[sweep]\n"inclusion.angel" = [1, 2]\n')
+    assert "unknown parameter 'inclusion.angel'; did you mean 'inclusion.angle'?" in p[0]
+    p = problems(BASE + '\n[sweep]\n"ensemble.realisations" = [1, 2]\n')
+    assert "cannot be swept" in p[0]
+    p = problems(BASE + '\n[sweep]\nmode = "zip"\n"inclusion.angle_deg" = [1, 2]\n"inclusion.mu_ratio" = [1, 2, 3]\n')
+    assert "lists of one length" in p[0]
+    p = problems(BASE + '\n[sweep]\n"inclusion.angle_deg" = [0, 400]\n')
+    assert p == ["sweep.'inclusion.angle_deg' value = 400.0: must be >= -180 and <= 180"]
+    # a value only some sweep points make inconsistent names the point
+    p = problems(BASE + '\n[sweep]\n"inclusion.length_over_lc" = [5, 40]\n')
+    assert len(p) == 1 and "sweep point 1" in p[0] and "longer than the box" in p[0]
+
+
+def test_missing_sections_and_bad_toml(tmp_path):
+    assert any("network: missing section" in x for x in problems("[materials]\nkappa = 1.0\n"))
+    assert problems("[network\n")[0].startswith("not valid TOML")
+    f = tmp_path / "none.toml"
+    assert "does not exist" in problems(str(f))[0]
+
+
+def test_file_network(tmp_path):
+    from warpfibre.geometry import save_network, voronoi
+
+    save_network(tmp_path / "net.npz", voronoi(n_seeds=60, width=8.0, seed=2))
+    (tmp_path / "s.toml").write_text('[network]\nkind = "file"\n[network.file]\npath = "net.npz"\n[materials]\nkappa = 1e-4\n')
+    s = load_scene(tmp_path / "s.toml")
+    assert s.networks[0]["width"] == 8.0 and s.networks[0]["path"] == str((tmp_path / "net.npz").resolve())
+    (tmp_path / "b.toml").write_text('[network]\nkind = "file"\n[network.file]\npath = "nope.npz"\n[materials]\nkappa = 1e-4\n')
+    with pytest.raises(SceneError, match="network.file.path"):
+        load_scene(tmp_path / "b.toml")

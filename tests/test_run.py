@@ -1,0 +1,157 @@
+"""Ensemble execution: correctness against a direct solve, shared base solves, failures, dask, kill + resume."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import xarray as xr
+
+import warpfibre as wf
+from tests.run_helpers import assert_same_results, tiny_scene
+from warpfibre.geometry import network_stats, voronoi
+from warpfibre.run import run_scene, solve_realisation
+from warpfibre.scene import load_scene
+from warpfibre.store import FAILED, OK, ResultStore, open_store
+
+
+def test_serial_run_matches_direct_shear(tmp_path):
+    scene = tiny_scene(tmp_path, realisations=2, angles=[0.0, 45.0])
+    s = run_scene(scene, tmp_path / "r.zarr", progress=False)
+    assert (s.done, s.failed, s.skipped) == (4, 0, 0)
+    ds = xr.open_zarr(tmp_path / "r.zarr")
+    # realisation 1 = seed 8, point 1 = 45 degrees, rebuilt by hand
+    base = voronoi(n_seeds=round((2 * 10 / 3) ** 2), width=10.0, seed=8)
+    lc = network_stats(base).l_c
+    kappa = (1e-2 * lc) ** 2
+    comp = base.with_inclusion(length=4.0 * lc, angle=np.pi / 4, mu=1e3, kappa=1e3 * (1e2 * np.sqrt(kappa)) ** 2)
+    h0 = wf.shear(base, 1e-5, 1.0, kappa, outputs=()).energy.total
+    h = wf.shear(comp, 1e-5, 1.0, kappa, outputs=()).energy
+    assert float(ds.l_c[1, 1]) == lc
+    assert float(ds.H0[1, 1]) == pytest.approx(h0, rel=1e-12)
+    assert float(ds.H[1, 1]) == pytest.approx(h.total, rel=1e-12)
+    assert float(ds.dH_over_H0[1, 1]) == pytest.approx(h.total / h0 - 1, rel=1e-10)
+    assert ds.energy.sel(family="inclusion", mode="bend")[1, 1] == pytest.approx(h.inclusion.bend, rel=1e-12)
+    # the base network (H0) is shared by the sweep: identical at both angles
+    assert np.array_equal(ds.H0[0].values, ds.H0[1].values) and np.array_equal(ds.l_c[0].values, ds.l_c[1].values)
+    assert (ds.status.values == OK).all()
+    # re-running skips everything
+    s2 = run_scene(scene, tmp_path / "r.zarr", progress=False)
+    assert (s2.done, s2.skipped) == (0, 4)
+
+
+def test_base_solve_is_shared(tmp_path, monkeypatch):
+    import warpfibre.run as run
+
+    calls = []
+    real = run._solve
+    monkeypatch.setattr(run, "_solve", lambda net, *a, **k: calls.append(net.n_segments) or real(net, *a, **k))
+    scene = load_scene(tiny_scene(tmp_path, realisations=1, angles=[0.0, 30.0, 60.0]))
+    st = ResultStore.prepare(tmp_path / "r.zarr", scene)
+    out = solve_realisation(scene, st, 0)
+    assert out["ok"] == 3 and len(calls) == 4  # one base solve + three composites
+
+
+def test_failure_is_recorded_and_run_goes_on(tmp_path):
+    p = tmp_path / "f.toml"
+    p.write_text("""
+[network]
+kind = "mikado"
+[network.mikado]
+n_fibres = 60
+length = 1.0
+width = 3.0
+[materials]
+kappa = 1e-6
+[ensemble]
+realisations = 2
+[sweep]
+"network.mikado.n_fibres" = [4, 200]
+""")
+    s = run_scene(p, tmp_path / "r.zarr", progress=False)
+    assert (s.done, s.failed) == (2, 2)
+    st = open_store(tmp_path / "r.zarr")
+    assert (st.status()[0] == FAILED).all() and (st.status()[1] == OK).all()
+    assert "NetworkCannotBearShear" in st.reasons()[0, 1]
+    assert "failed" in str(s)
+    # failed points are finished work: a rerun does not redo them
+    assert run_scene(p, tmp_path / "r.zarr", progress=False).skipped == 4
+
+
+def test_dask_equals_serial(tmp_path):
+    scene = tiny_scene(tmp_path, outputs=["energies", "segment_energy", "delta_theta"], realisations=3)
+    run_scene(scene, tmp_path / "serial.zarr", progress=False)
+    s = run_scene(scene, tmp_path / "dask.zarr", workers=2, progress=False)
+    assert s.done == 6 and "LocalCluster" in s.workers
+    assert_same_results(tmp_path / "serial.zarr", tmp_path / "dask.zarr", rtol=1e-12)
+    a, b = open_store(tmp_path / "serial.zarr"), open_store(tmp_path / "dask.zarr")
+    np.testing.assert_allclose(a.point_fields(2, 1)["segment_energy"], b.point_fields(2, 1)["segment_energy"], rtol=1e-12)
+    caches = os.path.join(os.environ["WARP_CACHE_PATH"], "workers")
+    assert len([d for d in os.listdir(caches) if d.startswith("worker-")]) >= 2  # one kernel cache per worker
+
+
+def _start(scene, out, env):
+    e = dict(os.environ, **env)
+    return subprocess.Popen([sys.executable, "-m", "warpfibre.cli", "run", str(scene), "--out", str(out), "--quiet"],
+                            env=e, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+
+def _wait_for(pred, timeout=60.0):
+    t0 = time.time()
+    while time.time() - t0 < timeout:
+        if pred():
+            return True
+        time.sleep(0.005)
+    return False
+
+
+def _readable(path):
+    ds = xr.open_zarr(path, consolidated=False)
+    ds.load()  # every chunk decodes
+    return ds
+
+
+def test_kill_and_resume_loses_nothing(tmp_path):
+    scene = tiny_scene(tmp_path, outputs=["energies", "segment_energy"], realisations=4, angles=[0.0, 45.0])
+    ref = tmp_path / "ref.zarr"
+    run_scene(scene, ref, progress=False)
+    out = tmp_path / "killed.zarr"
+    slow = {"WARPFIBRE_TEST_WRITE_DELAY": "0.3", "WARPFIBRE_TEST_WRITE_MATCH": "energy", "WARPFIBRE_STORE_SYNC": "0"}
+    kills, mid_write, done_before = 0, 0, []
+    for attempt in range(3):
+        proc = _start(scene, out, slow)
+        if attempt == 1:  # somewhere between chunk writes
+            _wait_for(lambda: (out / "status" / "c").exists() and any((out / "status" / "c").rglob("*")), 60)
+            time.sleep(0.15)
+        else:  # in the middle of a chunk write: a half-written temporary file exists
+            assert _wait_for(lambda: out.exists() and any(out.rglob("*.partial")), 60)
+            mid_write += 1
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        kills += 1
+        ds = _readable(out)  # the store stays readable after every kill
+        status = ds.status.values
+        done_before.append(int((status == OK).sum()))
+        # whatever is marked complete is complete and equal to the uninterrupted run
+        ref_ds = xr.open_zarr(ref)
+        ok = status == OK
+        np.testing.assert_array_equal(ds.H.values[ok], ref_ds.H.values[ok])
+        np.testing.assert_array_equal(ds.energy.values[ok], ref_ds.energy.values[ok])
+    assert kills == 3 and mid_write == 2
+    assert done_before == sorted(done_before) and done_before[-1] < 8  # progress kept across kills
+    r = subprocess.run([sys.executable, "-m", "warpfibre.cli", "run", str(scene), "--out", str(out), "--resume",
+                        "--quiet"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert f"{done_before[-1]} already finished" in r.stdout
+    assert not list(out.rglob("*.partial"))
+    assert_same_results(ref, out)
+    a, b = open_store(ref), open_store(out)
+    for k in range(4):
+        for i in range(2):
+            np.testing.assert_array_equal(a.point_fields(k, i)["segment_energy"], b.point_fields(k, i)["segment_energy"])
+    assert len(b.attrs["runs"]) >= 1

@@ -1,0 +1,314 @@
+"""The ``warpfibre`` command line.
+
+    warpfibre                                   # the built-in default scene: store, figure, table
+    warpfibre run SCENE.toml --out RESULTS.zarr [--resume] [--workers N|gpu] [--scheduler ADDR] [--overwrite]
+    warpfibre validate SCENE.toml
+    warpfibre show RESULTS.zarr [--figure FIG.png]
+    warpfibre export RESULTS.zarr --realisation K [--point P] --vtk FILE.vtk [--scale F]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError
+
+DEFAULT_STORE = "warpfibre-default.zarr"
+
+
+# ------------------------------------------------------------------ tables
+def _mean_se(x: np.ndarray) -> tuple[float, float, int]:
+    x = x[np.isfinite(x)]
+    n = x.size
+    if n == 0:
+        return math.nan, math.nan, 0
+    return float(x.mean()), float(x.std(ddof=1) / math.sqrt(n)) if n > 1 else math.nan, n
+
+
+def _fmt_pm(m: float, se: float) -> str:
+    if not math.isfinite(m):
+        return "-"
+    if not math.isfinite(se):
+        return f"{m:.4g}"
+    return f"{m:.4g} ± {se:.2g}"
+
+
+def summary_table(store) -> tuple[list[str], list[list[str]], dict]:
+    """(header, rows, stats) of a store: per sweep point mean ± standard error over ok realisations."""
+    g = store.group
+    attrs = store.attrs
+    status = store.status()
+    paths = list(attrs.get("sweep_paths", []))
+    quantities = [q for q in ("dH_over_H0", "G_over_affine", "G", "H", "nonaffine_mean") if q in g]
+    if "dH_over_H0" in g:  # G_affine of a composite is dominated by the inclusion: not informative
+        quantities.remove("G_over_affine")
+    header = ["point", *paths, "ok", "failed", *quantities]
+    rows, stats = [], {q: [] for q in quantities}
+    coords = {p: np.asarray(g[p][...]) for p in paths}
+    data = {q: np.asarray(g[q][...], dtype=np.float64) for q in quantities}
+    for i in range(status.shape[0]):
+        okm = status[i] == 1
+        row = [str(i)] + [_short(coords[p][i]) for p in paths]
+        row += [f"{int(okm.sum())}/{status.shape[1]}", str(int((status[i] == 2).sum()))]
+        for q in quantities:
+            m, se, n = _mean_se(data[q][i][okm])
+            stats[q].append((m, se, n))
+            row.append(_fmt_pm(m, se))
+        rows.append(row)
+    return header, rows, stats
+
+
+def _short(v) -> str:
+    if isinstance(v, (float, np.floating)):
+        return f"{float(v):.4g}"
+    return str(v)
+
+
+def format_table(header: list[str], rows: list[list[str]]) -> str:
+    w = [max(len(h), *(len(r[c]) for r in rows)) if rows else len(h) for c, h in enumerate(header)]
+    line = lambda cells: "  ".join(c.rjust(w[j]) for j, c in enumerate(cells))  # noqa: E731
+    return "\n".join([line(header), line(["-" * x for x in w]), *(line(r) for r in rows)])
+
+
+# ------------------------------------------------------------------ figure
+def standard_figure(store, path) -> Path:
+    """δH/H₀ (if there is an inclusion) and G/G_affine vs the main swept parameter, mean ± s.e."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    g = store.group
+    attrs = store.attrs
+    status = store.status()
+    paths = list(attrs.get("sweep_paths", []))
+    coords = {p: np.asarray(g[p][...]) for p in paths}
+    numeric = [p for p in paths if coords[p].dtype.kind in "iuf"]
+    xpath = max(numeric, key=lambda p: len(np.unique(coords[p])), default=None)
+    others = [p for p in paths if p != xpath]
+    panels = ["dH_over_H0"] if "dH_over_H0" in g else ["G_over_affine"]
+    labels = {"dH_over_H0": r"$\delta H / H_0$", "G_over_affine": r"$G / G_{\rm affine}$"}
+    fig, axes = plt.subplots(1, len(panels), figsize=(5.2 * len(panels), 4.0), squeeze=False)
+    P = status.shape[0]
+    groups: dict[tuple, list[int]] = {}
+    for i in range(P):
+        groups.setdefault(tuple(_short(coords[p][i]) for p in others), []).append(i)
+    for ax, q in zip(axes[0], panels):
+        vals = np.asarray(g[q][...], dtype=np.float64)
+        for key, idx in groups.items():
+            x = coords[xpath][idx].astype(float) if xpath else np.arange(len(idx))
+            ms = [_mean_se(vals[i][status[i] == 1]) for i in idx]
+            m = np.array([a for a, _, _ in ms])
+            se = np.nan_to_num(np.array([b for _, b, _ in ms]))
+            order = np.argsort(x)
+            lab = ", ".join(f"{p.split('.')[-1]}={v}" for p, v in zip(others, key)) or None
+            ax.errorbar(x[order], m[order], yerr=se[order], marker="o", capsize=3, label=lab)
+        ax.set_xlabel(xpath or "sweep point")
+        ax.set_ylabel(labels[q])
+        ax.grid(alpha=0.3)
+        if len(groups) > 1:
+            ax.legend(fontsize=8)
+    R = status.shape[1]
+    fig.suptitle(f"{attrs.get('scene_name', '')}: mean ± s.e. over {R} realisation(s)", fontsize=10)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+# ------------------------------------------------------------------ VTK
+def write_vtk(path, net, segment_energy: np.ndarray, displacement: np.ndarray | None, scale: float,
+              gamma: float = 0.0, boundary: str = "walls") -> Path:
+    """VTK legacy polydata: one 2-point polyline per segment (periodic images drawn unbroken),
+    deformed by ``scale`` x displacement; cell data: energies by mode, normalised total, family, fibre."""
+    segs = net.segments
+    m = segs.shape[0]
+    p0 = net.nodes[segs[:, 0]]
+    p1 = p0 + net.segment_vectors()
+    if displacement is not None:
+        u0 = displacement[segs[:, 0], :2].copy()
+        u1 = displacement[segs[:, 1], :2].copy()
+        if boundary == "lees_edwards":  # the image across y moves by the affine jump gamma*H per image
+            u1[:, 0] += gamma * net.height * net.image[:, 1]
+        p0 = p0 + scale * u0
+        p1 = p1 + scale * u1
+        disp = np.concatenate([u0, u1])
+    pts = np.empty((2 * m, 3))
+    pts[0::2, :2], pts[1::2, :2], pts[:, 2] = p0, p1, 0.0
+    total = segment_energy.sum(axis=1)
+    H = total.sum()
+    with open(path, "w") as f:
+        f.write("# vtk DataFile Version 3.0\nwarpfibre network\nASCII\nDATASET POLYDATA\n")
+        f.write(f"POINTS {2 * m} double\n")
+        np.savetxt(f, pts, fmt="%.12g")
+        f.write(f"LINES {m} {3 * m}\n")
+        np.savetxt(f, np.column_stack([np.full(m, 2), 2 * np.arange(m), 2 * np.arange(m) + 1]), fmt="%d")
+        f.write(f"CELL_DATA {m}\n")
+        for name, arr in (("energy_total", total), ("energy_stretch", segment_energy[:, 0]),
+                          ("energy_bend", segment_energy[:, 1]), ("energy_shear", segment_energy[:, 2]),
+                          ("energy_fraction", total / H if H > 0 else total)):
+            f.write(f"SCALARS {name} double 1\nLOOKUP_TABLE default\n")
+            np.savetxt(f, arr, fmt="%.12g")
+        for name, arr in (("family", net.family), ("fibre", net.fibre)):
+            f.write(f"SCALARS {name} int 1\nLOOKUP_TABLE default\n")
+            np.savetxt(f, arr.astype(np.int64), fmt="%d")
+        if displacement is not None:
+            f.write(f"POINT_DATA {2 * m}\nVECTORS displacement double\n")
+            d3 = np.zeros((2 * m, 3))
+            d3[0::2, :2], d3[1::2, :2] = disp[:m], disp[m:]
+            np.savetxt(f, d3, fmt="%.12g")
+    return Path(path)
+
+
+# ------------------------------------------------------------------ commands
+def cmd_validate(args) -> int:
+    from .scene import load_scene
+
+    scene = load_scene(args.scene)
+    print(f"{args.scene}: ok")
+    print(scene.summary())
+    return 0
+
+
+def _run(scene, out, args) -> int:
+    from .run import run_scene
+
+    if args.resume and not Path(out).exists():
+        print(f"warpfibre: --resume: {out} does not exist yet; starting a new run", file=sys.stderr)
+    summary = run_scene(scene, out, resume=True, overwrite=args.overwrite, workers=args.workers,
+                        scheduler=args.scheduler, progress=not args.quiet)
+    print(summary)
+    return 0 if summary.failed == 0 else 3
+
+
+def cmd_run(args) -> int:
+    from .scene import load_scene
+
+    scene = load_scene(args.scene)
+    if not args.quiet:
+        print(scene.summary())
+    return _run(scene, args.out, args)
+
+
+def cmd_show(args, store=None) -> int:
+    from .store import open_store
+
+    st = store or open_store(args.store)
+    header, rows, _ = summary_table(st)
+    a = st.attrs
+    print(f"{a.get('scene_name')}: {a.get('n_points')} point(s) x {a.get('n_realisations')} realisation(s); "
+          f"mean ± standard error over finished realisations")
+    print(format_table(header, rows))
+    fig = Path(args.figure) if getattr(args, "figure", None) else Path(str(Path(st.path)).removesuffix(".zarr") + ".png")
+    standard_figure(st, fig)
+    print(f"figure: {fig}")
+    reasons = st.reasons()
+    bad = np.argwhere(st.status() == 2)
+    for i, k in bad[:5]:
+        print(f"failed: point {i}, realisation {k}: {reasons[i, k]}")
+    return 0
+
+
+def cmd_export(args) -> int:
+    from .store import open_store
+
+    st = open_store(args.store)
+    P, R = st.shape
+    k, i = args.realisation, args.point
+    if not 0 <= k < R:
+        raise InputError(f"--realisation {k}: must be in [0, {R - 1}]")
+    if not 0 <= i < P:
+        raise InputError(f"--point {i}: must be in [0, {P - 1}]")
+    scene = st.scene
+    cfg = scene.point_config(i)
+    fields = st.point_fields(k, i)
+    net = st.network(k, i)
+    se, u = fields.get("segment_energy"), fields.get("displacement")
+    if net is None or se is None or u is None:  # not stored: recompute this one point (deterministic)
+        from .run import realisation_network
+
+        res = realisation_network(scene, k, i)
+        net, se, u = res.network, res.segment_energy, res.displacement
+    gamma = cfg["loading"]["gamma"]
+    scale = args.scale
+    if scale is None:  # largest displacement drawn as 5 % of the box
+        umax = float(np.max(np.hypot(u[:, 0], u[:, 1]))) if u.size else 0.0
+        scale = 0.05 * max(net.width, net.height) / umax if umax > 0 else 1.0
+    write_vtk(args.vtk, net, se, u, scale, gamma, cfg["loading"]["boundary"])
+    print(f"{args.vtk}: realisation {k}, point {i} ({scene.point_label(i)}), {net.n_segments} segments, "
+          f"deformation x {scale:.4g}")
+    return 0
+
+
+def cmd_default(args) -> int:
+    from .scene import default_scene
+    from .store import open_store
+
+    scene = default_scene()
+    print(scene.summary())
+    out = args.out or DEFAULT_STORE
+    rc = _run(scene, out, args)
+    args.figure = None
+    cmd_show(args, open_store(out))
+    return rc
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="warpfibre", description="2D fibre network mechanics: run, check and look at studies.")
+    sub = p.add_subparsers(dest="command")
+
+    def run_opts(q, out_required):
+        q.add_argument("--out", required=out_required, help="results store (zarr folder)")
+        q.add_argument("--resume", action="store_true", help="continue an interrupted run (re-running does too)")
+        q.add_argument("--overwrite", action="store_true", help="replace a store written by another scene")
+        q.add_argument("--workers", default=None, help="N dask worker processes, or 'gpu' (one per GPU)")
+        q.add_argument("--scheduler", default=None, help="address of an existing dask scheduler")
+        q.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    r = sub.add_parser("run", help="run a scene into a results store")
+    r.add_argument("scene")
+    run_opts(r, True)
+    v = sub.add_parser("validate", help="check a scene without computing")
+    v.add_argument("scene")
+    s = sub.add_parser("show", help="summary table and the standard figure of a store")
+    s.add_argument("store")
+    s.add_argument("--figure", default=None, help="PNG path (default: next to the store)")
+    e = sub.add_parser("export", help="one realisation as VTK polylines (ParaView)")
+    e.add_argument("store")
+    e.add_argument("--realisation", type=int, required=True)
+    e.add_argument("--point", type=int, default=0)
+    e.add_argument("--vtk", required=True, help="output .vtk file")
+    e.add_argument("--scale", type=float, default=None, help="deformation factor (default: max |u| = 5%% of W)")
+    run_opts(p, False)
+    return p
+
+
+def main(argv=None) -> int:
+    args = _parser().parse_args(argv)
+    from .scene.scene import SceneError
+
+    try:
+        if args.command is None:
+            return cmd_default(args)
+        return {"run": cmd_run, "validate": cmd_validate, "show": cmd_show, "export": cmd_export}[args.command](args)
+    except SceneError as e:
+        print(f"warpfibre: {e}", file=sys.stderr)
+        return 2
+    except InputError as e:
+        print(f"warpfibre: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("warpfibre: interrupted; finished work is in the store (re-run to resume)", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    os.environ.setdefault("PYTHONUNBUFFERED", "1")
+    sys.exit(main())

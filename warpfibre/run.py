@@ -1,0 +1,502 @@
+"""Ensemble execution: every (sweep point, realisation) of a scene, serially or on dask.distributed.
+
+The unit of work is one *realisation*: its geometry is generated once (seed
+``base_seed + k``, the same at every sweep point), its base network's H0 is
+solved once per distinct base configuration and shared by every composite
+(inclusion) point, and each pending point is solved and written to the store
+(:mod:`warpfibre.store`) as soon as it is done. Only what the scene's
+``outputs`` ask for is computed and stored.
+
+    from warpfibre.run import run_scene
+    summary = run_scene("examples/voronoi.toml", "RESULTS.zarr", workers=2)
+
+Parallel runs use a ``dask.distributed`` LocalCluster of processes
+(``workers=N``), one worker per GPU (``workers="gpu"``) or an existing
+cluster (``scheduler="tcp://..."``). Workers write disjoint, preallocated
+chunks of the same store, each with its own Warp kernel cache directory
+(seeded from the main process's compiled cache).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import sys
+import time
+import traceback
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError
+from .scene.scene import Scene, delta_theta_edges, inclusion_angle, inclusion_length, load_scene
+from .store.layout import ResultStore
+
+__all__ = ["RunSummary", "run_scene", "solve_realisation", "realisation_network", "point_result"]
+
+DEVICE_ENV = "WARPFIBRE_DEVICE"  # set per worker by ``workers="gpu"``
+
+
+# ------------------------------------------------------------- one point
+@dataclass
+class _RealisationCache:
+    """What the points of one realisation share: geometry (per network config) and base solves."""
+
+    seed: int
+    networks: dict = field(default_factory=dict)
+    bases: dict = field(default_factory=dict)
+
+
+def _generate(resolved: dict, seed: int):
+    from .geometry import load_network, mikado, voronoi
+
+    kind = resolved["kind"]
+    if kind == "voronoi":
+        return voronoi(n_seeds=resolved["n_seeds"], width=resolved["width"], height=resolved["height"], seed=seed)
+    if kind == "mikado":
+        return mikado(resolved["n_fibres"], resolved["length"], resolved["width"], resolved["height"], seed=seed)
+    return load_network(resolved["path"])
+
+
+def _measured_lc(net) -> float:
+    from .geometry import network_stats
+
+    return float(network_stats(net).l_c)
+
+
+def _materials(cfg: dict, l_c: float) -> tuple[float, float]:
+    m = cfg["materials"]
+    mu = float(m["mu"])
+    if m.get("kappa") is not None:
+        kappa = float(m["kappa"])
+    elif m.get("lb") is not None:
+        kappa = mu * float(m["lb"]) ** 2
+    else:
+        kappa = mu * (float(m["lb_over_lc"]) * l_c) ** 2
+    return mu, kappa
+
+
+def _inclusion_material(inc: dict, mu: float, kappa: float) -> tuple[float, float]:
+    mu_i = float(inc["mu"]) if inc.get("mu") is not None else float(inc["mu_ratio"]) * mu
+    if inc.get("kappa") is not None:
+        kappa_i = float(inc["kappa"])
+    elif inc.get("kappa_ratio") is not None:
+        kappa_i = float(inc["kappa_ratio"]) * kappa
+    else:
+        lb = math.sqrt(kappa / mu)
+        kappa_i = mu_i * (float(inc["lb_ratio"]) * lb) ** 2
+    return mu_i, kappa_i
+
+
+def _model_kwargs(cfg: dict) -> dict:
+    from .model.beam import BeamOptions
+
+    m = cfg["model"]
+    return dict(
+        boundary=cfg["loading"]["boundary"],
+        joints=m["joints"],
+        beam=BeamOptions(element=m["element"], elements_per_segment=m["elements_per_segment"], shear_ratio=m["shear_ratio"]),
+        prune_floating=m["prune_floating"],
+    )
+
+
+def _solve(net, mu: float, kappa: float, cfg: dict, outputs: tuple[str, ...]):
+    """Build the model and solve it with the scene's solver settings."""
+    from .model.network_model import build_model
+    from .solve.operator import resolve_device
+    from .solve.shear import choose_solver, solve_model
+
+    model = build_model(net, mu, kappa, **_model_kwargs(cfg))
+    s = cfg["solver"]
+    device = resolve_device(os.environ.get(DEVICE_ENV) or s["device"])
+    method = s["method"] if s["method"] != "auto" else choose_solver(model, device)
+    opts = dict(s.get("options") or {})
+    if method == "pcg" and s.get("rtol") is not None:
+        opts["rtol"] = s["rtol"]
+    return solve_model(model, cfg["loading"]["gamma"], solver=method, device=device, precision=s["precision"],
+                       outputs=outputs, **opts)
+
+
+def _solver_outputs(outputs: tuple[str, ...]) -> tuple[str, ...]:
+    need = []
+    if "segment_energy" in outputs:
+        need.append("segment_energy")
+    if {"displacement", "nonaffine", "delta_theta"} & set(outputs):
+        need.append("displacement")
+    return tuple(need)
+
+
+def _key(*parts) -> str:
+    return json.dumps(parts, sort_keys=True, default=str)
+
+
+def point_result(scene: Scene, point: int, cache: _RealisationCache):
+    """Solve one sweep point of one realisation; returns (scalars, fields, geometry, result).
+
+    Raises whatever the geometry / model / solver raise (the caller records it).
+    """
+    t0 = time.perf_counter()
+    cfg = scene.point_config(point)
+    outputs = scene.outputs
+    resolved = cfg["network_resolved"]
+    nkey = _key(resolved)
+    if nkey not in cache.networks:
+        try:
+            base_net = _generate(resolved, cache.seed)
+            cache.networks[nkey] = (base_net, _measured_lc(base_net))
+        except Exception as e:  # remembered, so every point of this geometry fails alike
+            cache.networks[nkey] = e
+    entry = cache.networks[nkey]
+    if isinstance(entry, Exception):
+        raise entry
+    base_net, l_c = entry
+    mu, kappa = _materials(cfg, l_c)
+    inc = cfg.get("inclusion")
+    scalars: dict = {"l_c": l_c, "kappa": kappa, "l_b": math.sqrt(kappa / mu)}
+    base = None
+    if inc is not None:
+        bkey = _key(nkey, mu, kappa, cfg["model"], cfg["loading"], cfg["solver"])
+        if bkey not in cache.bases:
+            tb = time.perf_counter()
+            try:
+                cache.bases[bkey] = (_solve(base_net, mu, kappa, cfg, ()), time.perf_counter() - tb)
+            except Exception as e:
+                cache.bases[bkey] = e
+        entry = cache.bases[bkey]
+        if isinstance(entry, Exception):
+            raise entry
+        base, base_seconds = entry
+        L_i = inclusion_length(inc, l_c, resolved)
+        angle = inclusion_angle(inc)
+        mu_i, kappa_i = _inclusion_material(inc, mu, kappa)
+        net = base_net.with_inclusion(length=L_i, angle=angle, mu=mu_i, kappa=kappa_i)
+        scalars.update(L_i=L_i, angle_i=angle, mu_i=mu_i, kappa_i=kappa_i, base_seconds=base_seconds,
+                       H0=base.energy.total, G0=base.G)
+        if "energies" in outputs:
+            e0 = base.energy
+            scalars["energy_H0"] = np.array([e0.total, e0.stretch, e0.bend, e0.shear])
+    else:
+        net = base_net
+    res = _solve(net, mu, kappa, cfg, _solver_outputs(outputs))
+    solved = res.network
+    e = res.energy
+    scalars.update(
+        H=e.total, G=res.G, G_affine=res.G_affine, G_over_affine=res.G / res.G_affine, G_stress=res.G_stress,
+        n_nodes=solved.n_nodes, n_segments=solved.n_segments, n_dof=int(res.solver.get("n_dof", -1)),
+        solver_iterations=int(res.solver.get("iterations", 0) or 0),
+        solver_residual=float(res.solver.get("relative_residual", np.nan)),
+        solver_seconds=float(res.solver.get("seconds", np.nan)),
+    )
+    if res.G_wall is not None:
+        scalars["G_wall"] = res.G_wall
+    if base is not None:
+        scalars["dH_over_H0"] = (e.total - base.energy.total) / base.energy.total
+        scalars["n_inclusion_segments"] = int(np.sum(solved.family == 1))
+    if "energies" in outputs:
+        scalars["energy"] = np.array(
+            [[p.total, p.stretch, p.bend, p.shear] for p in (e, e.base, e.inclusion)], dtype=np.float64
+        )
+    fields: dict[str, np.ndarray] = {}
+    gamma = cfg["loading"]["gamma"]
+    boundary = cfg["loading"]["boundary"]
+    if "segment_energy" in outputs:
+        fields["segment_energy"] = res.segment_energy
+    if "displacement" in outputs:
+        fields["displacement"] = res.displacement
+    if "nonaffine" in outputs:
+        from .analysis import nonaffine_displacement
+
+        na = nonaffine_displacement(solved, res.displacement, gamma, boundary=boundary)
+        fields["nonaffine"] = na
+        scalars["nonaffine_mean"] = float(np.mean(na))
+        scalars["nonaffine_rms"] = float(np.sqrt(np.mean(na**2)))
+    if "delta_theta" in outputs:
+        from .analysis import angular_nonaffinity
+
+        o = cfg["outputs"]
+        pairs = int(o["delta_theta_pairs"]) or None
+        interior = np.flatnonzero(solved.wall == 0)
+        dt = angular_nonaffinity(solved, res.displacement, gamma, delta_theta_edges(o) * l_c, n_pairs=pairs,
+                                 seed=[cache.seed, point], nodes=interior, boundary=boundary)
+        scalars["delta_theta"] = dt.gamma_r
+        scalars["delta_theta_counts"] = dt.counts.astype(np.int64)
+    geometry = solved if "geometry" in outputs else None
+    scalars["seconds"] = time.perf_counter() - t0
+    return scalars, fields, geometry, res
+
+
+def _reason(exc: BaseException) -> str:
+    msg = f"{type(exc).__name__}: {exc}"
+    return msg if len(msg) < 1500 else msg[:1500] + " ..."
+
+
+def solve_realisation(scene: Scene, store: ResultStore | str | Path, realisation: int, points=None) -> dict:
+    """Solve and write the given (default: pending) points of one realisation.
+
+    A failing point is written as failed with its reason and the others go on.
+    Returns ``{"realisation", "ok", "failed", "seconds", "reasons"}``.
+    """
+    t0 = time.perf_counter()
+    scene = load_scene(scene)
+    if not isinstance(store, ResultStore):
+        store = ResultStore(Path(store), mode="r+")
+    if points is None:
+        points = store.pending().get(int(realisation), [])
+    cache = _RealisationCache(seed=scene.seed(realisation))
+    ok, failed, reasons = 0, 0, {}
+    for i in points:
+        try:
+            scalars, fields, geometry, _ = point_result(scene, i, cache)
+        except Exception as exc:  # noqa: BLE001 - recorded in the store, the run goes on
+            if os.environ.get("WARPFIBRE_DEBUG"):
+                traceback.print_exc()
+            reasons[int(i)] = _reason(exc)
+            store.write_failure(realisation, i, reasons[int(i)])
+            failed += 1
+            continue
+        store.write_point(realisation, i, scalars, fields, geometry)
+        ok += 1
+    return {"realisation": int(realisation), "ok": ok, "failed": failed, "seconds": time.perf_counter() - t0,
+            "reasons": reasons}
+
+
+def realisation_network(scene: Scene, realisation: int, point: int = 0):
+    """Recompute (realisation, point): returns the :class:`ShearResult` with segment energies and displacements.
+
+    Deterministic (same seed, same geometry), so it reproduces what a run
+    stored, e.g. for ``warpfibre export`` when the scene did not store fields.
+    """
+    scene = load_scene(scene)
+    data = dict(scene.data, outputs=dict(scene.data["outputs"], include=["energies", "segment_energy", "displacement"]))
+    full = Scene(data=data, axes=scene.axes, points=scene.points, source=scene.source, text=scene.text,
+                 base_dir=scene.base_dir, networks=scene.networks)
+    _, _, _, res = point_result(full, point, _RealisationCache(seed=scene.seed(realisation)))
+    return res
+
+
+# ------------------------------------------------------------------- runs
+@dataclass
+class RunSummary:
+    """What a run did: counts, failures, timings, the store path."""
+
+    store: Path
+    n_points: int
+    n_realisations: int
+    done: int = 0
+    failed: int = 0
+    skipped: int = 0
+    seconds: float = 0.0
+    workers: str = "serial"
+    device: str = "cpu"
+    reasons: dict = field(default_factory=dict)
+
+    def __str__(self) -> str:
+        total = self.n_points * self.n_realisations
+        lines = [
+            f"{self.done + self.failed} point solves in {self.seconds:.1f} s ({self.workers}, {self.device}): "
+            f"{self.done} ok, {self.failed} failed, {self.skipped} already finished, of {total}",
+            f"results: {self.store}",
+        ]
+        for (k, i), r in list(self.reasons.items())[:5]:
+            lines.append(f"  failed: realisation {k}, point {i}: {r}")
+        if len(self.reasons) > 5:
+            lines.append(f"  ... and {len(self.reasons) - 5} more (see the store's `reason` array)")
+        return "\n".join(lines)
+
+
+def _progress(total: int, enabled: bool):
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, unit="real", desc="realisations", disable=not enabled, dynamic_ncols=True,
+                bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} [{elapsed}<{remaining}, {rate_fmt}]{postfix}")
+
+
+def _warm_kernels(scene: Scene) -> None:
+    """Compile the kernel variants the scene uses into this process's cache (before workers copy it)."""
+    from .geometry import mikado
+
+    net = mikado(60, 1.0, 2.5, seed=0)
+    seen = set()
+    for i in range(scene.n_points):
+        cfg = scene.point_config(i)
+        key = _key(cfg["model"], cfg["loading"]["boundary"], cfg["solver"])
+        if key in seen:
+            continue
+        seen.add(key)
+        try:
+            _solve(net, 1.0, 1e-4, cfg, ("segment_energy", "displacement"))
+        except Exception:  # noqa: BLE001 - only a warm-up; the real solve reports errors
+            pass
+
+
+def _cache_root() -> Path | None:
+    env = os.environ.get("WARP_CACHE_PATH")
+    if env:
+        return Path(env)
+    try:
+        import warp as wp
+
+        from .solve.operator import init_warp
+
+        init_warp()
+        return Path(wp.config.kernel_cache_dir).parent
+    except Exception:  # noqa: BLE001
+        return None
+
+
+class _WorkerSetupMixin:
+    """dask WorkerPlugin: a private Warp kernel cache per worker (seeded from ``seed_cache``) and,
+    for ``workers='gpu'``, device ``cuda:<worker index>``."""
+
+    name = "warpfibre-worker-setup"
+
+    def __init__(self, cache_dir: str, seed_cache: str | None, gpus: int = 0):
+        self.cache_dir = cache_dir
+        self.seed_cache = seed_cache
+        self.gpus = gpus
+
+    def setup(self, worker):
+        wid = str(worker.name).replace("/", "_").replace(":", "_")
+        d = Path(self.cache_dir) / f"worker-{wid}"
+        if not d.exists() and self.seed_cache and Path(self.seed_cache).is_dir():
+            shutil.copytree(self.seed_cache, d, dirs_exist_ok=True, ignore=shutil.ignore_patterns("workers"))
+        d.mkdir(parents=True, exist_ok=True)
+        os.environ["WARP_CACHE_PATH"] = str(d)
+        if self.gpus:
+            try:
+                index = int(worker.name) % self.gpus
+            except (TypeError, ValueError):
+                index = abs(hash(worker.name)) % self.gpus
+            os.environ[DEVICE_ENV] = f"cuda:{index}"
+
+
+_worker_setup_class = None
+
+
+def __getattr__(name):  # WorkerSetup subclasses distributed's WorkerPlugin, imported only when used
+    global _worker_setup_class
+    if name == "WorkerSetup":
+        if _worker_setup_class is None:
+            from distributed.diagnostics.plugin import WorkerPlugin
+
+            _worker_setup_class = type("WorkerSetup", (_WorkerSetupMixin, WorkerPlugin), {"__module__": __name__})
+        return _worker_setup_class
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def _gpu_count() -> int:
+    from .solve.operator import init_warp
+
+    init_warp()
+    import warp as wp
+
+    return int(wp.get_cuda_device_count())
+
+
+def run_scene(
+    scene,
+    out,
+    *,
+    resume: bool = True,
+    overwrite: bool = False,
+    workers: int | str | None = None,
+    scheduler: str | None = None,
+    progress: bool = True,
+) -> RunSummary:
+    """Run every pending (point, realisation) of ``scene`` into the store ``out``.
+
+    resume: reuse an existing store written by the same scene, skipping
+    finished work (a store of another scene raises
+    :class:`~warpfibre.store.StoreMismatch` unless ``overwrite``).
+    resume=False with an existing store of the same scene also needs
+    ``overwrite`` (it is never silently discarded). workers: ``None``/``1``
+    serial, ``N`` a LocalCluster of N processes, ``"gpu"`` one worker per
+    CUDA device; scheduler: address of an existing dask scheduler.
+    """
+    scene = load_scene(scene)
+    out = Path(out)
+    if not resume and not overwrite and out.exists():
+        raise InputError(f"--out {str(out)!r}: exists; pass --resume to continue it or --overwrite to replace it")
+    store = ResultStore.prepare(out, scene, overwrite=overwrite)
+    todo = store.pending()
+    P, R = scene.n_points, scene.n_realisations
+    summary = RunSummary(store=out, n_points=P, n_realisations=R)
+    summary.skipped = P * R - sum(len(v) for v in todo.values())
+    gpus = 0
+    if workers == "gpu":
+        gpus = _gpu_count()
+        if gpus == 0:
+            raise InputError("--workers gpu: no CUDA device is available (use --workers N for CPU processes)")
+        workers = gpus
+    elif workers is not None:
+        try:
+            workers = int(workers)
+        except (TypeError, ValueError):
+            raise InputError(f"--workers {workers!r}: must be a positive integer or 'gpu'") from None
+        if workers < 1:
+            raise InputError(f"--workers {workers!r}: must be a positive integer or 'gpu'")
+    from .solve.operator import resolve_device
+
+    summary.device = os.environ.get(DEVICE_ENV) or ("cuda (one per worker)" if gpus else resolve_device(scene.data["solver"]["device"]))
+    started = time.time()
+    t0 = time.perf_counter()
+    bar = _progress(len(todo), progress and bool(todo))
+
+    def account(r):
+        summary.done += r["ok"]
+        summary.failed += r["failed"]
+        for i, why in r["reasons"].items():
+            summary.reasons[(r["realisation"], int(i))] = why
+        bar.update(1)
+        if summary.failed:
+            bar.set_postfix_str(f"{summary.failed} failed", refresh=False)
+
+    try:
+        if todo and scheduler is None and (workers is None or workers == 1):
+            summary.workers = "serial"
+            for k, pts in todo.items():
+                account(solve_realisation(scene, store, k, pts))
+        elif todo:
+            summary.workers = _run_dask(scene, store, todo, workers, scheduler, gpus, account)
+    finally:
+        bar.close()
+        summary.seconds = time.perf_counter() - t0
+        store.record_run({
+            "started": time.strftime("%Y-%m-%dT%H:%M:%S%z", time.localtime(started)),
+            "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+            "workers": summary.workers, "device": summary.device, "ok": summary.done, "failed": summary.failed,
+            "skipped": summary.skipped, "seconds": summary.seconds, "argv": sys.argv,
+        })
+        store.consolidate()
+    return summary
+
+
+def _run_dask(scene, store, todo, workers, scheduler, gpus, account) -> str:
+    from dask.distributed import Client, LocalCluster, as_completed
+
+    cluster = None
+    if scheduler:
+        client = Client(scheduler)
+        label = f"dask scheduler {scheduler}"
+    else:
+        _warm_kernels(scene)
+        cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True,
+                               dashboard_address=None, silence_logs=40)
+        client = Client(cluster)
+        label = f"dask LocalCluster, {workers} worker(s)" + (" (one per GPU)" if gpus else "")
+    try:
+        root = _cache_root()
+        cache_dir = root / "workers" if root else Path.home() / ".cache" / "warpfibre" / "warp-workers"
+        client.register_plugin(__getattr__("WorkerSetup")(str(cache_dir), str(root) if root else None, gpus))
+        futures = [client.submit(solve_realisation, scene, str(store.path), k, pts, key=f"realisation-{k}", pure=False)
+                   for k, pts in todo.items()]
+        for fut in as_completed(futures):
+            account(fut.result())
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+    return label

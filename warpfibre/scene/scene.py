@@ -1,0 +1,619 @@
+"""Scenes: load a TOML study description, validate it before any compute, expand its sweep.
+
+:func:`load_scene` returns a :class:`Scene`: the validated document with
+defaults filled in (``scene.data``), its sweep expanded into
+``scene.points`` (one dict ``{"inclusion.angle": 0.3, ...}`` per sweep
+point) and :meth:`Scene.point_config` giving the full configuration of one
+point. Every problem is reported at once, one line per problem, each naming
+the key path and the offending value (:class:`SceneError`).
+"""
+
+from __future__ import annotations
+
+import copy
+import difflib
+import hashlib
+import itertools
+import json
+import math
+import os
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import InputError
+from .schema import NETWORK_KINDS, ONE_OF, OUTPUT_NAMES, REQUIRED, SCHEMA, Param, scalar_paths
+
+__all__ = [
+    "Scene",
+    "SceneError",
+    "load_scene",
+    "default_scene",
+    "default_scene_text",
+    "resolve_network",
+    "nominal_lc",
+]
+
+
+class SceneError(InputError):
+    """A scene is invalid; ``problems`` lists one message per problem."""
+
+    def __init__(self, problems: list[str], source: str | None = None):
+        self.problems = list(dict.fromkeys(problems))  # de-duplicated, ordered
+        head = f"invalid scene {source}" if source else "invalid scene"
+        n = len(self.problems)
+        super().__init__(f"{head} ({n} problem{'s' if n != 1 else ''}):\n  " + "\n  ".join(self.problems))
+
+
+# ------------------------------------------------------------------ helpers
+def _fmt(v) -> str:
+    return json.dumps(v) if isinstance(v, str) else repr(v)
+
+
+def _suggest(key: str, known) -> str:
+    m = difflib.get_close_matches(key, list(known), n=1, cutoff=0.6)
+    return f"; did you mean {m[0]!r}?" if m else f"; known keys: {', '.join(sorted(known))}"
+
+
+def _check_value(path: str, p: Param, v) -> tuple[Any, str | None]:
+    """(normalised value, problem or None) of ``v`` for parameter ``p``."""
+    t = p.type
+    if t == "float":
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            return v, f"{path} = {_fmt(v)}: must be a number, got {type(v).__name__}"
+        v = float(v)
+        if not math.isfinite(v):
+            return v, f"{path} = {v!r}: must be finite"
+    elif t == "int":
+        if isinstance(v, float) and v.is_integer():
+            v = int(v)
+        if isinstance(v, bool) or not isinstance(v, int):
+            return v, f"{path} = {_fmt(v)}: must be an integer, got {type(v).__name__}"
+    elif t == "bool":
+        if not isinstance(v, bool):
+            return v, f"{path} = {_fmt(v)}: must be true or false, got {type(v).__name__}"
+        return v, None
+    elif t == "str":
+        if not isinstance(v, str):
+            return v, f"{path} = {_fmt(v)}: must be a string, got {type(v).__name__}"
+        if p.choices and v not in p.choices:
+            return v, f"{path} = {_fmt(v)}: must be {p.describe_range()}" + _suggest(v, p.choices).replace("known keys", "choices")
+        return v, None
+    elif t == "str_list":
+        if isinstance(v, str):
+            v = [v]
+        if not isinstance(v, list) or not all(isinstance(x, str) for x in v):
+            return v, f"{path} = {_fmt(v)}: must be a list of strings"
+        for x in v:
+            if p.choices and x not in p.choices:
+                return v, f"{path}: unknown entry {x!r}" + _suggest(x, p.choices).replace("known keys", "choices")
+        return list(dict.fromkeys(v)), None
+    elif t == "table":
+        if not isinstance(v, dict) or not all(isinstance(x, (int, float, str, bool)) for x in v.values()):
+            return v, f"{path} = {_fmt(v)}: must be a table of scalars"
+        return dict(v), None
+    elif t == "range":
+        try:
+            edges = _range_values(path, v)
+        except SceneError as e:
+            return v, e.problems[0]
+        if len(edges) < 2 or any(b <= a for a, b in zip(edges, edges[1:])) or edges[0] < 0:
+            return v, f"{path} = {_fmt(v)}: must give >= 2 strictly increasing non-negative values"
+        return v, None
+    lo_bad = p.lo is not None and (v <= p.lo if p.lo_open else v < p.lo)
+    hi_bad = p.hi is not None and (v >= p.hi if p.hi_open else v > p.hi)
+    if lo_bad or hi_bad:
+        return v, f"{path} = {v!r}: must be {p.describe_range()}"
+    return v, None
+
+
+def _range_values(path: str, spec) -> list:
+    """A list, or ``{start, stop, num, log}`` (linspace / geomspace), as a list of values."""
+    if isinstance(spec, list):
+        if not spec:
+            raise SceneError([f"{path} = []: needs at least one value"])
+        return spec
+    if not isinstance(spec, dict):
+        raise SceneError([f"{path} = {_fmt(spec)}: must be a list or a table {{start, stop, num[, log]}}"])
+    known = {"start", "stop", "num", "log"}
+    for k in spec:
+        if k not in known:
+            raise SceneError([f"{path}.{k}: unknown key" + _suggest(k, known)])
+    missing = [k for k in ("start", "stop", "num") if k not in spec]
+    if missing:
+        raise SceneError([f"{path} = {_fmt(spec)}: a range needs start, stop and num (missing {', '.join(missing)})"])
+    a, b, n, log = spec["start"], spec["stop"], spec["num"], spec.get("log", False)
+    if any(isinstance(x, bool) or not isinstance(x, (int, float)) for x in (a, b)) or not all(
+        math.isfinite(x) for x in (a, b)
+    ):
+        raise SceneError([f"{path} = {_fmt(spec)}: start and stop must be finite numbers"])
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise SceneError([f"{path}.num = {_fmt(n)}: must be an integer >= 1"])
+    if not isinstance(log, bool):
+        raise SceneError([f"{path}.log = {_fmt(log)}: must be true or false"])
+    if log and (a <= 0 or b <= 0):
+        raise SceneError([f"{path} = {_fmt(spec)}: a log range needs start > 0 and stop > 0"])
+    vals = np.geomspace(a, b, n) if log else np.linspace(a, b, n)
+    return [float(x) for x in vals]
+
+
+# --------------------------------------------------------- derived geometry
+def nominal_lc(net: dict) -> float:
+    """The expected mean segment length l_c of a resolved network section (before generation)."""
+    if net["kind"] == "voronoi":
+        lam = net["n_seeds"] / (net["width"] * net["height"])
+        return 2.0 / (3.0 * math.sqrt(lam))
+    if net["kind"] == "mikado":
+        from ..geometry.mikado import expected_l_over_lc
+
+        nu = 2.0 * net["n_fibres"] * net["length"] ** 2 / (math.pi * net["width"] * net["height"])
+        return net["length"] / expected_l_over_lc(nu) if nu > 0 else float("inf")
+    return float(net.get("l_c", float("nan")))
+
+
+def resolve_network(section: dict, base_dir: Path | None = None) -> dict:
+    """Generator arguments of a validated ``network`` section: kind, sizes, counts, nominal l_c.
+
+    Voronoi: ``n_seeds`` (from width_over_lc: M = (2 W/(3 l_c))^2), ``width``
+    (default: nominal l_c = 1), ``height``. Mikado: ``n_fibres`` (from
+    l_over_lc and W/L, Buffon), ``length``, ``width``, ``height``. File:
+    ``path`` (absolute), ``width``, ``height`` and ``l_c`` read from the file.
+    """
+    kind = section["kind"]
+    sub = section.get(kind, {})
+    out: dict[str, Any] = {"kind": kind}
+    if kind == "voronoi":
+        if sub.get("n_seeds") is not None:
+            M = int(sub["n_seeds"])
+            W = sub.get("width") or 1.5 * math.sqrt(M)
+            H = sub.get("height") or W
+        else:
+            wl = float(sub["width_over_lc"])
+            W = sub.get("width") or wl
+            H = sub.get("height") or W
+            lc = W / wl
+            M = max(3, int(round(4.0 * W * H / (9.0 * lc * lc))))
+        out.update(n_seeds=M, width=float(W), height=float(H))
+    elif kind == "mikado":
+        from ..geometry.mikado import n_fibres_for
+
+        L = sub.get("length") or float(sub.get("l_over_lc") or 1.0)
+        W = sub.get("width") or float(sub["width_over_length"]) * L
+        H = sub.get("height") or W
+        if sub.get("n_fibres") is not None:
+            N = int(sub["n_fibres"])
+        else:
+            N = n_fibres_for(float(sub["l_over_lc"]), W / L, H / W)
+        out.update(n_fibres=N, length=float(L), width=float(W), height=float(H))
+    else:
+        p = Path(os.path.expanduser(sub["path"]))
+        if not p.is_absolute() and base_dir is not None:
+            p = base_dir / p
+        out["path"] = str(p.resolve())
+        try:
+            from ..geometry.io import load_network
+
+            net = load_network(out["path"])
+        except InputError as e:
+            raise SceneError([f"network.file.path = {_fmt(sub['path'])}: {e}"]) from None
+        from ..geometry.network import BASE
+
+        out.update(
+            width=float(net.width), height=float(net.height), periodic=list(net.periodic),
+            l_c=float(net.segment_lengths()[net.family == BASE].mean()),
+        )
+    out["l_c_nominal"] = nominal_lc(out)
+    return out
+
+
+def inclusion_length(inc: dict, l_c: float, net: dict) -> float:
+    """L_i of an inclusion section for a network with mean segment length ``l_c``."""
+    if inc.get("length") is not None:
+        return float(inc["length"])
+    if inc.get("length_over_lc") is not None:
+        return float(inc["length_over_lc"]) * l_c
+    if inc.get("length_over_L") is not None:
+        return float(inc["length_over_L"]) * net["length"]
+    return float(inc["length_over_width"]) * net["width"]
+
+
+def inclusion_angle(inc: dict) -> float:
+    return float(inc["angle"]) if inc.get("angle") is not None else math.radians(float(inc["angle_deg"]))
+
+
+# ------------------------------------------------------------------- Scene
+@dataclass(frozen=True, eq=False)
+class Scene:
+    """A validated scene.
+
+    data: the document with defaults filled in (no ``sweep``); axes: the sweep
+    as a list of axes, each ``{path: [values]}`` (zipped within an axis,
+    product across axes); points: one ``{path: value}`` per sweep point (row
+    major over the axes); source: the file it came from; text: the TOML text.
+    """
+
+    data: dict
+    axes: list[dict[str, list]]
+    points: list[dict[str, Any]]
+    source: str | None = None
+    text: str | None = None
+    base_dir: Path | None = field(default=None, repr=False)
+    networks: list[dict] = field(default_factory=list, repr=False)
+
+    # ---------------------------------------------------------------- views
+    @property
+    def name(self) -> str:
+        return self.data.get("name", "scene")
+
+    @property
+    def n_points(self) -> int:
+        return len(self.points)
+
+    @property
+    def n_realisations(self) -> int:
+        return int(self.data["ensemble"]["realisations"])
+
+    @property
+    def outputs(self) -> tuple[str, ...]:
+        return tuple(self.data["outputs"]["include"])
+
+    @property
+    def sweep_paths(self) -> list[str]:
+        return [p for ax in self.axes for p in ax]
+
+    @property
+    def has_inclusion(self) -> bool:
+        return self.data.get("inclusion") is not None
+
+    def seed(self, realisation: int) -> int:
+        """The geometry seed of realisation ``k``: base_seed + k (same for every sweep point)."""
+        return int(self.data["ensemble"]["base_seed"]) + int(realisation)
+
+    def point_config(self, i: int) -> dict:
+        """The full configuration of sweep point ``i`` (overrides applied, network resolved)."""
+        cfg = _apply(self.data, self.points[i])
+        cfg["network_resolved"] = self.networks[i]
+        return cfg
+
+    def point_label(self, i: int) -> str:
+        return ", ".join(f"{k}={_short(v)}" for k, v in self.points[i].items()) or "(no sweep)"
+
+    def as_dict(self) -> dict:
+        """The full document (defaults filled in) including the sweep, JSON-ready."""
+        d = copy.deepcopy(self.data)
+        if self.axes:
+            d["sweep"] = {"axis": copy.deepcopy(self.axes)}
+        return d
+
+    @property
+    def fingerprint(self) -> str:
+        """sha256 of everything that changes results (not name/description)."""
+        d = self.as_dict()
+        d.pop("name", None)
+        d.pop("description", None)
+        if d.get("network", {}).get("kind") == "file" or "file" in d.get("network", {}):
+            d["network"]["file"] = dict(d["network"]["file"], path=str(self.networks[0].get("path", "")))
+        return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()
+
+    def summary(self) -> str:
+        kinds = sorted({n["kind"] for n in self.networks})
+        lines = [
+            f"scene {self.name!r}: {'/'.join(kinds)} network, "
+            f"{'inclusion' if self.has_inclusion else 'no inclusion'}, "
+            f"{self.n_points} sweep point(s) x {self.n_realisations} realisation(s) = "
+            f"{self.n_points * self.n_realisations} solves (+ base solves)",
+            f"  outputs: {', '.join(self.outputs)}",
+        ]
+        for ax in self.axes:
+            lines.append("  sweep axis: " + "; ".join(f"{k} = [{', '.join(_short(v) for v in vs)}]" for k, vs in ax.items()))
+        return "\n".join(lines)
+
+
+def _short(v) -> str:
+    return f"{v:.4g}" if isinstance(v, float) else str(v)
+
+
+def _apply(data: dict, overrides: dict) -> dict:
+    cfg = copy.deepcopy(data)
+    for path, v in overrides.items():
+        *head, last = path.split(".")
+        d = cfg
+        for h in head:
+            if d.get(h) is None:
+                d[h] = {}
+            d = d[h]
+        d[last] = v
+    return cfg
+
+
+# ---------------------------------------------------------------- loading
+def default_scene_text() -> str:
+    return resources.files("warpfibre.scene").joinpath("default.toml").read_text()
+
+
+def default_scene() -> Scene:
+    """The built-in default scene (``warpfibre/scene/default.toml``)."""
+    return load_scene(default_scene_text(), source="<built-in default scene>")
+
+
+def load_scene(scene, source: str | None = None, base_dir: Path | None = None) -> Scene:
+    """A validated :class:`Scene` from a path, TOML text, a dict or a Scene.
+
+    base_dir: where relative paths (``network.file.path``) are resolved
+    (default: the scene file's folder, else the working directory).
+    Raises :class:`SceneError` listing every problem (key path and value).
+    """
+    if isinstance(scene, Scene):
+        return scene
+    base_dir = Path(base_dir) if base_dir is not None else Path.cwd()
+    text = None
+    if isinstance(scene, dict):
+        raw = copy.deepcopy(scene)
+    else:
+        if isinstance(scene, os.PathLike) or (isinstance(scene, str) and "\n" not in scene and "=" not in scene):
+            p = Path(scene)
+            if not p.is_file():
+                raise SceneError([f"scene file {str(p)!r} does not exist"], source=str(p))
+            text = p.read_text()
+            source = source or str(p)
+            base_dir = p.resolve().parent
+        else:
+            text = str(scene)
+        try:
+            raw = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as e:
+            raise SceneError([f"not valid TOML: {e}"], source=source) from None
+    data, axes, problems = _validate_document(raw)
+    if problems:
+        raise SceneError(problems, source=source)
+    points = _expand(axes)
+    networks, problems = [], []
+    for i, pt in enumerate(points):
+        cfg = _apply(data, pt)
+        where = f" (sweep point {i}: {', '.join(f'{k}={_short(v)}' for k, v in pt.items())})" if pt else ""
+        net, probs = _check_point(cfg, base_dir)
+        networks.append(net)
+        problems += [p + where for p in probs]
+    if problems:
+        raise SceneError(problems, source=source)
+    return Scene(data=data, axes=axes, points=points, source=source, text=text, base_dir=base_dir, networks=networks)
+
+
+def _validate_table(path: str, table, schema: dict, problems: list) -> dict:
+    """Type/range-check ``table`` against ``schema``; fill defaults; report unknown keys."""
+    if not isinstance(table, dict):
+        problems.append(f"{path} = {_fmt(table)}: must be a table")
+        return {}
+    out = {}
+    for k, v in table.items():
+        kp = f"{path}.{k}" if path else k
+        if k not in schema:
+            problems.append(f"{kp}: unknown key" + _suggest(k, schema))
+            continue
+        p = schema[k]
+        if isinstance(p, dict):
+            continue  # sub-tables are handled by the caller
+        val, prob = _check_value(kp, p, v)
+        if prob:
+            problems.append(prob)
+        out[k] = val
+    for k, p in schema.items():
+        if isinstance(p, Param) and k not in out:
+            if p.default is REQUIRED:
+                if not any(pr.startswith(f"{path}.{k}") for pr in problems):
+                    problems.append(f"{path}.{k}: missing (required; {p.describe_range() or p.doc})")
+            elif p.default is not None:
+                out[k] = copy.deepcopy(p.default)
+    return out
+
+
+_SECTIONS = ("network", "inclusion", "materials", "loading", "model", "solver", "outputs", "ensemble", "sweep")
+
+
+def _validate_document(raw: dict) -> tuple[dict, list, list]:
+    problems: list[str] = []
+    known_top = set(_SECTIONS) | set(SCHEMA[""])
+    for k in raw:
+        if k not in known_top:
+            problems.append(f"{k}: unknown section" + _suggest(k, known_top))
+    data = _validate_table("", {k: v for k, v in raw.items() if k in SCHEMA[""]}, SCHEMA[""], problems)
+    if "network" not in raw:
+        problems.append("network: missing section (kind = 'voronoi', 'mikado' or 'file' and its parameters)")
+    if "materials" not in raw:
+        problems.append("materials: missing section (mu and one of kappa, lb, lb_over_lc)")
+    for sec in _SECTIONS[:-1]:
+        if sec == "inclusion" and sec not in raw:
+            data[sec] = None
+            continue
+        schema = SCHEMA[sec]
+        table = raw.get(sec, {})
+        data[sec] = _validate_table(sec, table, schema, problems)
+        if sec == "network" and isinstance(table, dict):
+            for kind in NETWORK_KINDS:
+                if kind in table:
+                    data[sec][kind] = _validate_table(f"network.{kind}", table[kind], schema[kind], problems)
+    axes = _parse_sweep(raw.get("sweep"), problems)
+    return data, axes, problems
+
+
+def _flatten_sweep(prefix: str, table: dict, out: dict):
+    for k, v in table.items():
+        path = f"{prefix}.{k}" if prefix else k
+        if isinstance(v, dict) and not ({"start", "stop", "num"} & set(v)):
+            _flatten_sweep(path, v, out)
+        else:
+            out[path] = v
+
+
+def _parse_sweep(sweep, problems: list) -> list[dict[str, list]]:
+    if sweep is None:
+        return []
+    if not isinstance(sweep, dict):
+        problems.append(f"sweep = {_fmt(sweep)}: must be a table")
+        return []
+    mode = sweep.get("mode", "product")
+    if mode not in ("product", "zip"):
+        problems.append(f"sweep.mode = {_fmt(mode)}: must be 'product' or 'zip'")
+        mode = "product"
+    groups: list[tuple[str, dict]] = []
+    flat: dict = {}
+    _flatten_sweep("", {k: v for k, v in sweep.items() if k not in ("mode", "axis")}, flat)
+    if flat:
+        if mode == "zip":
+            groups.append(("sweep", flat))
+        else:
+            groups += [("sweep", {k: v}) for k, v in flat.items()]
+    axis = sweep.get("axis", [])
+    if isinstance(axis, dict):
+        axis = [axis]
+    if not isinstance(axis, list):
+        problems.append(f"sweep.axis = {_fmt(axis)}: must be an array of tables ([[sweep.axis]])")
+        axis = []
+    for n, ax in enumerate(axis):
+        if not isinstance(ax, dict):
+            problems.append(f"sweep.axis[{n}] = {_fmt(ax)}: must be a table")
+            continue
+        f: dict = {}
+        _flatten_sweep("", ax, f)
+        groups.append((f"sweep.axis[{n}]", f))
+    known = scalar_paths(sweepable_only=True)
+    allpaths = scalar_paths()
+    axes, seen = [], set()
+    for where, g in groups:
+        ax: dict[str, list] = {}
+        for path, spec in g.items():
+            kp = f"{where}.{path}" if where != "sweep" else f"sweep.{path!r}" if "." in path else f"sweep.{path}"
+            if path in seen:
+                problems.append(f"{kp}: swept twice")
+                continue
+            seen.add(path)
+            if path not in known:
+                if path in allpaths:
+                    problems.append(f"{kp}: {path!r} cannot be swept (only scalar physics/model/solver parameters)")
+                else:
+                    problems.append(f"{kp}: unknown parameter {path!r}" + _suggest(path, known).replace("known keys", "sweepable parameters"))
+                continue
+            try:
+                values = _range_values(kp, spec)
+            except SceneError as e:
+                problems += e.problems
+                continue
+            checked = []
+            for v in values:
+                val, prob = _check_value(f"{kp} value", known[path], v)
+                if prob:
+                    problems.append(prob)
+                checked.append(val)
+            ax[path] = checked
+        if not ax:
+            continue
+        lens = {len(v) for v in ax.values()}
+        if len(lens) > 1:
+            problems.append(
+                f"{where}: zipped parameters need lists of one length, got "
+                + ", ".join(f"{k} ({len(v)})" for k, v in ax.items())
+            )
+            continue
+        axes.append(ax)
+    return axes
+
+
+def _expand(axes: list[dict[str, list]]) -> list[dict]:
+    if not axes:
+        return [{}]
+    per_axis = [[{k: vs[i] for k, vs in ax.items()} for i in range(len(next(iter(ax.values()))))] for ax in axes]
+    return [{k: v for d in combo for k, v in d.items()} for combo in itertools.product(*per_axis)]
+
+
+def _check_point(cfg: dict, base_dir: Path) -> tuple[dict, list[str]]:
+    """Consistency checks of one fully specified point; returns (resolved network, problems)."""
+    problems: list[str] = []
+    net = cfg["network"]
+    kind = net.get("kind")
+    for sec, keys, required in ONE_OF:
+        parts = sec.split(".")
+        if parts[0] == "network" and parts[1] != kind:
+            continue
+        table = cfg.get(parts[0]) if len(parts) == 1 else (cfg.get(parts[0]) or {}).get(parts[1])
+        if table is None:
+            continue
+        given = [k for k in keys if table.get(k) is not None]
+        if len(given) > 1:
+            problems.append(f"{sec}: give only one of {', '.join(keys)}, got " + ", ".join(f"{k} = {table[k]!r}" for k in given))
+        elif not given and required:
+            problems.append(f"{sec}: give one of {', '.join(keys)}")
+    if kind not in NETWORK_KINDS:
+        return {}, problems
+    if kind not in net:
+        problems.append(f"network.{kind}: missing table with the parameters of kind {kind!r}")
+        return {"kind": kind}, problems
+    if problems:
+        return {"kind": kind}, problems
+    sub = net[kind]
+    if kind == "mikado":
+        L = sub.get("length") or sub.get("l_over_lc") or 1.0
+        W = sub.get("width") or (sub["width_over_length"] * L)
+        H = sub.get("height") or W
+        if L >= 0.5 * min(W, H):
+            problems.append(
+                f"network.mikado: fibre length L = {L:g} must be < min(width, height)/2 = {0.5 * min(W, H):g} "
+                "(fibres would cross twice through the periodic images)"
+            )
+            return {"kind": kind}, problems
+    try:
+        resolved = resolve_network(net, base_dir)
+    except SceneError as e:
+        return {"kind": kind}, problems + e.problems
+    except InputError as e:
+        return {"kind": kind}, problems + [f"network.{kind}: {e}"]
+    W, H, lc = resolved["width"], resolved["height"], resolved["l_c_nominal"]
+    model, loading, solver = cfg["model"], cfg["loading"], cfg["solver"]
+    if model["joints"] == "hinged" and kind == "voronoi":
+        problems.append("model.joints = \"hinged\": hinged cross-links need a mikado (or file) network; Voronoi vertices are welded")
+    if loading["gamma"] == 0.0:
+        problems.append("loading.gamma = 0.0: must be non-zero")
+    elif abs(loading["gamma"]) > 0.1:
+        problems.append(f"loading.gamma = {loading['gamma']!r}: the model is linear (small shear); use |gamma| <= 0.1")
+    if loading["boundary"] == "lees_edwards" and kind == "file" and not all(resolved.get("periodic", (True, True))):
+        problems.append(f"loading.boundary = \"lees_edwards\": the network file is not periodic in x and y ({resolved['periodic']})")
+    if solver["precision"] == "float32" and solver["method"] != "pcg":
+        problems.append(f"solver.precision = \"float32\": needs solver.method = \"pcg\" (the direct solver is float64), got method = {solver['method']!r}")
+    if solver.get("rtol") is not None and solver["method"] == "direct":
+        problems.append(f"solver.rtol = {solver['rtol']!r}: only used by method = \"pcg\" (method is \"direct\")")
+    dev = solver["device"]
+    if not (dev in ("cpu", "cuda", "auto") or (dev.startswith("cuda:") and dev[5:].isdigit())):
+        problems.append(f"solver.device = {_fmt(dev)}: must be 'cpu', 'cuda', 'cuda:N' or 'auto'")
+    inc = cfg.get("inclusion")
+    if inc is not None:
+        if inc.get("length_over_L") is not None and kind != "mikado":
+            problems.append(f"inclusion.length_over_L = {inc['length_over_L']!r}: needs a mikado network (L is the Mikado fibre length)")
+        else:
+            Li = inclusion_length(inc, lc, resolved)
+            th = inclusion_angle(inc)
+            ext_x, ext_y = abs(Li * math.cos(th)), abs(Li * math.sin(th))
+            if ext_x > W * (1 + 1e-12) or ext_y > H * (1 + 1e-12):
+                key = next(k for k in ("length", "length_over_lc", "length_over_L", "length_over_width") if inc.get(k) is not None)
+                problems.append(
+                    f"inclusion.{key} = {inc[key]!r}: the inclusion (L_i = {Li:.4g} at nominal l_c = {lc:.4g}, "
+                    f"angle {th:.4g} rad) is longer than the box {W:.4g} x {H:.4g}"
+                )
+    out = cfg["outputs"]
+    if "delta_theta" in out["include"]:
+        edges = _range_values("outputs.delta_theta_r_over_lc", out["delta_theta_r_over_lc"])
+        if edges[-1] * lc > 0.5 * min(W, H):
+            problems.append(
+                f"outputs.delta_theta_r_over_lc: largest r = {edges[-1]:g} l_c = {edges[-1] * lc:.4g} exceeds half the box "
+                f"({0.5 * min(W, H):.4g})"
+            )
+    return resolved, problems
+
+
+def delta_theta_edges(outputs: dict) -> np.ndarray:
+    return np.asarray(_range_values("outputs.delta_theta_r_over_lc", outputs["delta_theta_r_over_lc"]), dtype=np.float64)
+
+
+OUTPUTS = OUTPUT_NAMES
