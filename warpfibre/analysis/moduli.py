@@ -8,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import InputError
+from ..geometry.stats import affine_modulus  # the one definition, shared with the solver
 from ._common import check_gamma
 
 __all__ = ["shear_modulus", "affine_modulus", "relative_energy_increase"]
@@ -28,28 +29,6 @@ def shear_modulus(energy, gamma, width, height):
         raise InputError(f"energy must be non-negative, got min {e.min()!r}")
     G = 2.0 * e / (g * g * w * h)
     return float(G) if G.ndim == 0 else G
-
-
-def affine_modulus(net, mu_per_segment) -> float:
-    """Affine shear modulus sum_s mu_s l_s sin^2(phi_s) cos^2(phi_s) / area.
-
-    The stretching energy of every segment under the affine simple shear
-    u = (gamma y, 0), from the actual geometry (segment lengths ``l`` and
-    angles ``phi``, periodic images included): valid for any network.
-    ``mu_per_segment``: a scalar (every segment) or an (n_seg,) array, e.g.
-    ``net.material(mu, kappa)[0]`` to honour per-segment overrides.
-    """
-    vec = net.segment_vectors()
-    m = np.broadcast_to(np.asarray(mu_per_segment, dtype=np.float64), (net.n_segments,))
-    if np.any(~np.isfinite(m)) or np.any(m < 0.0):
-        raise InputError("mu_per_segment must be finite and non-negative (NaN overrides: use net.material)")
-    if net.area <= 0.0:
-        raise InputError(f"network area must be positive, got {net.area!r}")
-    l2 = np.einsum("ij,ij->i", vec, vec)
-    ell = np.sqrt(l2)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        sc2 = np.where(l2 > 0.0, (vec[:, 0] * vec[:, 1]) ** 2 / (l2 * l2), 0.0)  # sin^2 cos^2
-    return float(np.sum(m * ell * sc2) / net.area)
 
 
 def relative_energy_increase(H, H0):

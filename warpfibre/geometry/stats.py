@@ -15,9 +15,11 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from ..errors import InputError
+
 from .network import BASE, Network
 
-__all__ = ["NetworkStats", "network_stats"]
+__all__ = ["NetworkStats", "network_stats", "affine_modulus"]
 
 
 @dataclass(frozen=True)
@@ -88,3 +90,25 @@ def network_stats(net: Network, bins: int = 50) -> NetworkStats:
         width=float(net.width),
         height=float(net.height),
     )
+
+
+def affine_modulus(net, mu_per_segment) -> float:
+    """Affine shear modulus sum_s mu_s l_s sin^2(phi_s) cos^2(phi_s) / area.
+
+    The stretching energy of every segment under the affine simple shear
+    u = (gamma y, 0), from the actual geometry (segment lengths ``l`` and
+    angles ``phi``, periodic images included): valid for any network.
+    ``mu_per_segment``: a scalar (every segment) or an (n_seg,) array, e.g.
+    ``net.material(mu, kappa)[0]`` to honour per-segment overrides.
+    """
+    vec = net.segment_vectors()
+    m = np.broadcast_to(np.asarray(mu_per_segment, dtype=np.float64), (net.n_segments,))
+    if np.any(~np.isfinite(m)) or np.any(m < 0.0):
+        raise InputError("mu_per_segment must be finite and non-negative (NaN overrides: use net.material)")
+    if net.area <= 0.0:
+        raise InputError(f"network area must be positive, got {net.area!r}")
+    l2 = np.einsum("ij,ij->i", vec, vec)
+    ell = np.sqrt(l2)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        sc2 = np.where(l2 > 0.0, (vec[:, 0] * vec[:, 1]) ** 2 / (l2 * l2), 0.0)  # sin^2 cos^2
+    return float(np.sum(m * ell * sc2) / net.area)

@@ -7,6 +7,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from ..geometry.network import BASE, INCLUSION, TOP
+from ..geometry.stats import affine_modulus as _geometric_affine_modulus
 from ..model.network_model import NetworkModel
 
 MODES = ("stretch", "bend", "shear")
@@ -130,7 +131,7 @@ class ShearResult:
 
 def affine_modulus(model: NetworkModel) -> float:
     """G_aff = Σ μ ℓ sin²φ cos²φ / area over all segments (stretching-only affine bound)."""
-    return float(np.sum(model.mu * model.length * (model.sin * model.cos) ** 2) / model.network.area)
+    return _geometric_affine_modulus(model.network, model.mu)
 
 
 def global_end_forces(model: NetworkModel, local_forces: np.ndarray) -> np.ndarray:
