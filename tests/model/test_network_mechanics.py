@@ -195,3 +195,21 @@ def test_geometric_affine_modulus_matches_finite_fibre_formula():
     values = np.array(values)
     stderr = values.std(ddof=1) / np.sqrt(len(values))
     assert abs(values.mean() - expect) < 4 * stderr + 1e-3 * expect
+
+
+def test_hinged_mechanism_is_detected():
+    """A pin-jointed honeycomb (every edge its own fibre, coordination 3) is floppy."""
+    from warpfibre.errors import NetworkCannotBearShear
+
+    net = honeycomb(6, 6)
+    with pytest.raises(NetworkCannotBearShear) as err:
+        wf.shear(net, gamma=1e-4, mu=1.0, kappa=1e-4, joints="hinged", boundary="lees_edwards", solver="direct")
+    assert err.value.reason == "mechanism"
+    # welded, the same honeycomb is rigid
+    assert wf.shear(net, gamma=1e-4, mu=1.0, kappa=1e-4, boundary="lees_edwards", solver="direct").G > 0
+
+
+def test_random_voronoi_at_extreme_bending_length_is_not_called_floppy():
+    net = voronoi(n_seeds=400, width=20.0, seed=4)
+    res = wf.shear(net, gamma=1e-5, mu=1.0, kappa=1e-10, solver="direct")  # l_b/l_c ~ 1e-5
+    assert np.isfinite(res.G) and res.G > 0 and res.G_wall == pytest.approx(res.G, rel=1e-6)

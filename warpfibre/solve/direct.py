@@ -58,10 +58,33 @@ class DirectFactor:
         return np.asarray(self._solve(b), dtype=np.float64)
 
 
+def check_mechanism(k: sp.spmatrix, threshold: float = 1e-14) -> None:
+    """Raise NetworkCannotBearShear("mechanism") if K has a zero-energy mode.
+
+    Used for hinged networks, whose rigidity the load-path check cannot
+    guarantee. A mechanism shows as an LU pivot at round-off of its own
+    diagonal entry (ratio ~ 1e-16); near-floppy but rigid bending modes of the
+    stiffness contrasts studied stay far above ``threshold``.
+    """
+    kc = k if sp.isspmatrix_csc(k) else sp.csc_matrix(k)
+    try:
+        lu = spla.splu(kc, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+    except RuntimeError as e:
+        raise NetworkCannotBearShear("mechanism", f"stiffness matrix is singular ({e})") from None
+    ratio = np.abs(lu.U.diagonal()) / np.abs(kc.diagonal()[lu.perm_c])
+    if ratio.min() <= threshold:
+        raise NetworkCannotBearShear(
+            "mechanism",
+            "stiffness matrix is numerically singular (zero-energy modes besides those pinned)",
+            {"min_pivot_ratio": float(ratio.min()), "n_suspect_pivots": int(np.sum(ratio <= threshold))},
+        )
+
+
 def factorize(k: sp.csr_matrix, method: str = "auto") -> DirectFactor:
     """Factorise K with ``cholmod`` (if installed), ``superlu`` or ``auto``.
 
-    A singular K (zero pivot) raises NetworkCannotBearShear("mechanism").
+    An exactly singular K raises NetworkCannotBearShear("mechanism"); use
+    :func:`check_mechanism` where zero-energy modes are possible (hinged).
     """
     t0 = time.perf_counter()
     if method == "auto":
@@ -81,14 +104,6 @@ def factorize(k: sp.csr_matrix, method: str = "auto") -> DirectFactor:
                        options={"SymmetricMode": True})
     except RuntimeError as e:
         raise NetworkCannotBearShear("mechanism", f"stiffness matrix is singular ({e})") from None
-    # a zero-energy mode shows as a pivot at round-off of its own diagonal entry
-    ratio = np.abs(lu.U.diagonal()) / np.abs(k.diagonal()[lu.perm_c])
-    if ratio.min() <= 1e-13:
-        raise NetworkCannotBearShear(
-            "mechanism",
-            "stiffness matrix is numerically singular (zero-energy modes besides those pinned)",
-            {"min_pivot_ratio": float(ratio.min())},
-        )
     return DirectFactor(k, "superlu", time.perf_counter() - t0, lu.solve)
 
 

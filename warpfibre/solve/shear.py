@@ -15,7 +15,7 @@ from ..errors import InputError
 from ..geometry.network import Network
 from ..model.beam import BeamOptions
 from ..model.network_model import NetworkModel, build_model
-from .direct import assemble_load, assemble_stiffness, factorize, solve_direct
+from .direct import assemble_load, assemble_stiffness, check_mechanism, factorize, solve_direct
 from .operator import StiffnessOperator
 from .results import EnergyBreakdown, ShearResult, affine_modulus, stress_modulus, wall_modulus
 
@@ -71,6 +71,8 @@ def solve_model(
         ke = op.element_matrices()
         k = assemble_stiffness(model, ke)
         f = assemble_load(model, ke, gamma)
+        if model.joints == "hinged" and "factor" not in solver_options:
+            check_mechanism(k)
         factor = solver_options.pop("factor", None) or factorize(k, solver_options.pop("method", "auto"))
         w, info = solve_direct(k, f, factor=factor, refine=solver_options.pop("refine", 2))
         if solver_options:

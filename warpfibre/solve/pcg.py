@@ -1,0 +1,421 @@
+"""Matrix-free preconditioned CG on Warp, stopped on the energy error.
+
+The unknown is the fluctuation w over free DOFs; K·p is the Warp element
+kernel (``StiffnessOperator.matvec``), all vector updates and dot products are
+Warp kernels of ``warpfibre.kernels.linalg`` (float64 accumulation, scalars
+kept on the device), so the identical code runs on ``cpu`` and ``cuda``; the
+host reads the scalar history only every ``check_every`` steps (on CUDA the
+steps in between can be one captured graph).
+
+Stopping rule (what a user cares about is the energy): CG minimises
+Π(w) = ½wᵀKw − fᵀw, and H(w) − H* = Π(w) − Π* = ½‖w − w*‖²_K. With
+t_j = α_j r_jᵀz_j, Π_{j+1} = Π_j − ½ t_j and ½‖w_k − w*‖²_K = ½ Σ_{j≥k} t_j;
+the delayed (Hestenes–Stiefel / Strakoš–Tichý) estimate
+η_k = ½ Σ_{j=k}^{k+d−1} t_j is a lower bound of the error at step k that is
+tight once convergence is fast; for slow convergence we add the geometric
+tail, η_k / (1 − q) with q the ratio of the last two d-step sums (q ≤ 0.99),
+which the unpreconditioned / Jacobi runs need. We stop at step k + d when
+that estimate ≤ rtol · E, E = min(H, |Π|) (the smaller of the total elastic energy and
+the energy of the fluctuation), and return w_{k+d}, whose error is below that
+of w_k. A final true residual f − Kw (one extra K·w) guards against the
+recursive residual having drifted away from the true one (finite precision):
+if the drift ‖δ‖²_M (δ the gap, M the preconditioner) exceeds the tolerance,
+CG restarts from w (at most ``restarts`` times).
+
+Breakdown (p·Kp ≤ 0, NaN/Inf), stagnation and ``maxiter`` raise
+:class:`~warpfibre.errors.ConvergenceError` with the history attached; a
+preconditioner whose factorisation finds a singular block raises
+:class:`~warpfibre.errors.NetworkCannotBearShear` ("mechanism").
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import warp as wp
+
+from ..errors import ConvergenceError, InputError
+from .operator import StiffnessOperator
+from .preconditioners import Preconditioner, build_preconditioner
+
+FLOAT32_MIN_RTOL = 1e-5  # inner tolerance of float32 corrections; float32 refuses a tighter rtol
+FLOAT32_MAX_CONTRAST = 1e10  # max/min element stiffness scale float32 accepts
+
+
+def _linalg():
+    from ..kernels import linalg
+
+    return linalg
+
+
+def stiffness_contrast(model) -> float:
+    """max/min over segments of the element's stiffness scales (μ/ℓ and 12κ/ℓ³ per ℓ²-scaled rotation)."""
+    scales = np.concatenate([model.a, 12.0 * model.c])  # axial force/length, transverse force/length
+    scales = scales[scales > 0]
+    return float(scales.max() / scales.min())
+
+
+class _Workspace:
+    """Device vectors and scalar histories of one PCG run."""
+
+    def __init__(self, op: StiffnessOperator, maxiter: int):
+        self.x = op.zeros()
+        self.r = op.zeros()
+        self.z = op.zeros()
+        self.p = op.zeros()
+        self.ap = op.zeros()
+        dev = op.device
+        self.it = wp.zeros(1, dtype=wp.int32, device=dev)
+        self.flag = wp.zeros(1, dtype=wp.int32, device=dev)
+        self.rz = wp.zeros(maxiter + 2, dtype=wp.float64, device=dev)
+        self.pap = wp.zeros(maxiter + 2, dtype=wp.float64, device=dev)
+        self.rr = wp.zeros(maxiter + 2, dtype=wp.float64, device=dev)
+
+
+class PCG:
+    """One PCG solver for one operator (reusable: ``solve(gamma)`` many times)."""
+
+    def __init__(self, op: StiffnessOperator, precond: Preconditioner, maxiter: int, check_every: int,
+                 graph: bool = False):
+        self.op = op
+        self.P = precond
+        self.n = op.n
+        self.dev = op.device
+        self.lanes = 1 if wp.get_device(self.dev).is_cpu else min(8192, max(1, self.n // 8))
+        self.maxiter = int(maxiter)
+        self.check_every = max(1, int(check_every))
+        self.ws = _Workspace(op, self.maxiter)
+        self.L = _linalg()
+        self.graph = bool(graph) and wp.get_device(self.dev).is_cuda and precond.on_device
+        self._graph = None
+        # the final check always uses the float64 K (float32 runs are verified against the real K)
+        self.op64 = op if op.precision == "float64" else StiffnessOperator(op.model, device=op.device)
+
+    # one device call: out[it + shift] += a·b
+    def _dot(self, a, b, out, shift):
+        wp.launch(self.L.dot_into, dim=self.lanes, inputs=[a, b, self.n, self.lanes, self.ws.it, shift, out],
+                  device=self.dev)
+
+    def _step(self):
+        ws, op = self.ws, self.op
+        op.matvec(ws.p, ws.ap)
+        self._dot(ws.p, ws.ap, ws.pap, 0)
+        wp.launch(self.L.cg_step_xr, dim=self.n, inputs=[ws.x, ws.r, ws.p, ws.ap, ws.it, ws.rz, ws.pap, ws.flag],
+                  device=self.dev)
+        self.P.apply(ws.r, ws.z)
+        self._dot(ws.r, ws.z, ws.rz, 1)
+        self._dot(ws.r, ws.r, ws.rr, 1)
+        wp.launch(self.L.cg_step_p, dim=self.n, inputs=[ws.p, ws.z, ws.it, ws.rz], device=self.dev)
+        wp.launch(self.L.advance, dim=1, inputs=[ws.it], device=self.dev)
+
+    def _steps(self, count: int):
+        if not self.graph or count != self.check_every:
+            for _ in range(count):
+                self._step()
+            return
+        if self._graph is None:
+            wp.capture_begin(device=self.dev)
+            try:
+                for _ in range(count):
+                    self._step()
+            finally:
+                self._graph = wp.capture_end(device=self.dev)
+        wp.capture_launch(self._graph)
+
+    def _restart(self, k: int):
+        """r, z, p from the current r (x unchanged); r·z, r·r into slot k."""
+        ws = self.ws
+        ws.it.assign(np.array([k], dtype=np.int32))
+        self.P.apply(ws.r, ws.z)
+        wp.copy(ws.p, ws.z)
+        ws.rz[k : k + 1].zero_()
+        ws.rr[k : k + 1].zero_()
+        self._dot(ws.r, ws.z, ws.rz, 0)
+        self._dot(ws.r, ws.r, ws.rr, 0)
+
+    def solve(self, gamma: float, rtol: float = 1e-8, x0=None, delay: int = 10, restarts: int = 3,
+              stagnation: int | None = None, rhs: np.ndarray | None = None,
+              eref: float | None = None, verify: bool = True) -> tuple[np.ndarray, dict]:
+        """Solve K w = f(γ) (or K w = rhs with the energy reference ``eref`` given)."""
+        op, ws = self.op, self.ws
+        t0 = time.perf_counter()
+        for a in (ws.rz, ws.pap, ws.rr, ws.it, ws.flag):
+            a.zero_()
+        if rhs is None:
+            f = op.load(gamma)
+            fh = self.op64.load(gamma).numpy().astype(np.float64)
+            e_aff = float(self.op64.response(self.op64.zeros(), gamma)[1].sum())  # H of the affine field
+        else:
+            fh = np.asarray(rhs, dtype=np.float64)
+            f = op.asarray(fh)
+            e_aff = None
+        eref_fixed = eref
+        fnorm = float(np.linalg.norm(fh)) or 1.0
+        if x0 is None:
+            ws.x.zero_()
+            wp.copy(ws.r, f)
+        else:
+            x0 = np.asarray(x0, dtype=np.float64)
+            if x0.shape != (self.n,):
+                raise InputError(f"x0: must have shape ({self.n},), got {x0.shape}")
+            wp.copy(ws.x, op.asarray(x0))
+            op.residual(ws.x, gamma, out=ws.r)
+        xh = ws.x.numpy().astype(np.float64)
+        pi0 = -0.5 * float(xh @ (fh + ws.r.numpy().astype(np.float64)))
+        self._restart(0)
+
+        # host view of the scalar histories
+        t_terms: list[float] = []
+        rr_hist: list[float] = []
+        est_hist: list[float] = []
+        pi = pi0
+        k = 0
+        restarts_done = 0
+        stag = stagnation or max(2000, 50 * delay, self.n)
+        best = (np.inf, 0)
+        k_start = 0  # the estimate window starts at the last (re)start
+        status = None
+        est = np.inf
+        eref = np.inf if eref_fixed is None else eref_fixed
+
+        def history():
+            return {"relative_residual": rr_hist, "energy_error_estimate": est_hist, "t_terms": t_terms,
+                    "iterations": k, "pi": pi, "rtol": rtol}
+
+        while True:
+            n_new = min(self.check_every, self.maxiter - k)
+            if n_new <= 0:
+                status = "maxiter"
+                break
+            self._steps(n_new)
+            k1 = k + n_new
+            rz = ws.rz[k : k1 + 1].numpy()
+            pap = ws.pap[k:k1].numpy()
+            rr = ws.rr[k + 1 : k1 + 1].numpy()
+            if ws.flag.numpy()[0] or not (np.all(np.isfinite(rz)) and np.all(np.isfinite(pap))):
+                bad = int(np.flatnonzero(~(np.isfinite(pap) & (pap > 0)) | ~np.isfinite(rz[:-1]))[:1].sum()) + k
+                raise ConvergenceError(
+                    f"PCG broke down at step {bad}: p·Kp = {ws.pap[bad:bad + 1].numpy()[0]!r}, "
+                    f"r·z = {ws.rz[bad:bad + 1].numpy()[0]!r} (K or the preconditioner is not positive definite, "
+                    f"or the iteration overflowed)", history())
+            t = rz[:-1] ** 2 / pap
+            t_terms.extend(t.tolist())
+            rr_hist.extend((np.sqrt(np.maximum(rr, 0.0)) / fnorm).tolist())
+            pi -= 0.5 * float(t.sum())
+            k = k1
+            if k >= k_start + delay:
+                tt = np.asarray(t_terms)
+                if eref_fixed is None:
+                    eref = min(abs(e_aff + pi), abs(pi)) or 1.0
+                cs = np.concatenate([[0.0], np.cumsum(tt[::-1])])[::-1]  # cs[j] = Σ_{i≥j} t_i
+                win = cs[k - delay] - cs[k]  # Σ t over the last d steps
+                prev = cs[max(k - 2 * delay, k_start)] - cs[k - delay]
+                q = min(win / prev, 0.99) if prev > 0 else 0.0  # convergence factor over d steps
+                est = 0.5 * win / (1.0 - q) / eref  # delayed estimate + geometric tail
+                est_hist.append(est)
+                if est < best[0]:
+                    best = (est, k)
+                if est <= rtol and not verify:
+                    status = "converged"
+                    break
+                if est <= rtol:
+                    # verify with the true residual; restart if the recursion drifted
+                    r_rec = ws.r.numpy().astype(np.float64)
+                    r_true = self._true_residual(gamma, fh)
+                    ws.r.assign(r_true.astype(op.np_dtype))
+                    gap = r_true - r_rec
+                    gz = self.P_solve(gap)
+                    drift = 0.5 * abs(float(gap @ gz)) / eref
+                    if drift <= rtol or restarts_done >= restarts:
+                        status = "converged" if drift <= rtol else "drift"
+                        break
+                    restarts_done += 1
+                    self._restart(k)
+                    best = (np.inf, k)
+                    k_start = k
+                    continue
+                if k - best[1] > stag:
+                    status = "stagnated"
+                    break
+        x = ws.x.numpy().astype(np.float64)
+        r_true = self._true_residual(gamma, fh)
+        pi_true = -0.5 * float(x @ (fh + r_true))
+        info = {
+            "method": f"pcg-{self.P.kind}",
+            "device": self.dev,
+            "precision": op.precision,
+            "iterations": k,
+            "restarts": restarts_done,
+            "relative_residual": float(np.linalg.norm(r_true)) / fnorm,
+            "energy_error_estimate": float(est),
+            "energy_reference": float(eref),
+            "potential": pi_true,
+            "affine_energy": e_aff,
+            "pi_recursive": pi,
+            "residual_history": rr_hist,
+            "energy_error_history": est_hist,
+            "rtol": rtol,
+            "delay": delay,
+            "check_every": self.check_every,
+            "setup_seconds": self.P.setup_seconds,
+            "solve_seconds": time.perf_counter() - t0,
+            "status": status,
+        }
+        if status != "converged" or not np.all(np.isfinite(x)):
+            hist = history()
+            hist.update(info)
+            raise ConvergenceError(
+                f"PCG ({self.P.kind}, {op.precision}) did not reach rtol={rtol:g} in the energy: {status} after "
+                f"{k} steps (energy-error estimate {est:.3g}, relative residual {info['relative_residual']:.3g})",
+                hist,
+            )
+        return x, info
+
+    def _true_residual(self, gamma: float, fh: np.ndarray) -> np.ndarray:
+        """f − K x with the operator's own K (host float64 copy)."""
+        kx = self.op.matvec(self.ws.x, self.op.zeros()).numpy().astype(np.float64)
+        return fh - kx
+
+    def P_solve(self, r: np.ndarray) -> np.ndarray:
+        """M⁻¹ r on host arrays (through the device apply)."""
+        a = self.op.asarray(r)
+        z = self.op.zeros()
+        self.P.apply(a, z)
+        return z.numpy().astype(np.float64)
+
+
+def solve_pcg(
+    op: StiffnessOperator,
+    gamma: float,
+    rtol: float = 1e-8,
+    preconditioner: str = "auto",
+    maxiter: int | None = None,
+    x0: np.ndarray | None = None,
+    check_every: int | None = None,
+    precond: Preconditioner | None = None,
+    delay: int = 10,
+    restarts: int = 3,
+    graph: bool = False,
+    **precond_options,
+) -> tuple[np.ndarray, dict]:
+    """Solve K w = f(γ) by matrix-free PCG; returns (w float64 over free DOFs, info).
+
+    rtol: relative energy error, (H(w) − H*) / min(H, |Π|) (see module doc).
+    preconditioner: ``auto`` (= ``schwarz``), ``none``, ``jacobi``,
+    ``block_jacobi``, ``schwarz``, ``amg``; ``precond``: a prebuilt one
+    (:func:`~warpfibre.solve.preconditioners.build_preconditioner`), reused
+    across a sweep; precond_options: passed to the builder.
+    maxiter: default max(2000, 2 n). x0: warm start (e.g. the previous γ of a
+    sweep, scaled). check_every: steps between host reads of the scalars
+    (default 1 on the CPU, 10 on CUDA). delay: d of the energy-error estimate.
+    graph: capture each block of ``check_every`` steps as a CUDA graph (device
+    preconditioners only).
+
+    float32 operators are accepted for rtol ≥ 1e-5 and stiffness contrast
+    ≤ 1e10 (:func:`stiffness_contrast`), else refused with InputError; the
+    float32 corrections are refined with float64 residuals and energies, and
+    need a two-level preconditioner (``schwarz`` or ``amg``).
+    """
+    if not (isinstance(rtol, (int, float)) and np.isfinite(rtol) and rtol > 0):
+        raise InputError(f"rtol={rtol!r}: must be a positive finite number")
+    if op.precision == "float32":
+        contrast = stiffness_contrast(op.model)
+        if rtol < FLOAT32_MIN_RTOL:
+            raise InputError(f"rtol={rtol:g}: float32 PCG reaches at best rtol {FLOAT32_MIN_RTOL:g} in the energy; "
+                             f"use precision='float64'")
+        if contrast > FLOAT32_MAX_CONTRAST:
+            raise InputError(f"precision='float32': this model's stiffness contrast {contrast:.3g} exceeds "
+                             f"{FLOAT32_MAX_CONTRAST:g}, float32 K·u cannot resolve it; use precision='float64'")
+    n = op.n
+    maxiter = int(maxiter or max(2000, 2 * n))
+    if check_every is None:
+        check_every = 1 if wp.get_device(op.device).is_cpu else 10
+    if precond is None:
+        precond = build_preconditioner(op, preconditioner, **precond_options)
+    elif precond_options:
+        raise InputError(f"preconditioner options {sorted(precond_options)} given with a prebuilt precond")
+    if op.precision == "float32" and precond.kind not in ("schwarz", "amg"):
+        raise InputError(f"precision='float32' with preconditioner {precond.kind!r}: refused (one-level CG in "
+                         f"float32 loses its energy-error estimate on these systems); use 'schwarz' or 'amg'")
+    if precond.n != n:
+        raise InputError(f"precond: built for {precond.n} DOFs, the operator has {n}")
+    if getattr(precond, "device", op.device) != op.device and precond.on_device:
+        raise InputError(f"precond: lives on {precond.device}, the operator on {op.device}")
+    solver = PCG(op, precond, maxiter=maxiter, check_every=check_every, graph=graph)
+    if op.precision == "float64":
+        return solver.solve(gamma, rtol=rtol, x0=x0, delay=delay, restarts=restarts)
+    return _refine_float32(solver, gamma, rtol, x0, delay)
+
+
+def _refine_float32(solver: PCG, gamma: float, rtol: float, x0, delay: int, max_outer: int = 8):
+    """Mixed precision: float32 PCG corrections, float64 residuals and energies (iterative refinement).
+
+    Each outer step solves K d = f − K x in float32 to ``FLOAT32_MIN_RTOL``
+    and adds d in float64; the energy gain ΔΠ = ½dᵀKd − rᵀd is evaluated with
+    the float64 K, so the stopping test (last gain · ρ/(1 − ρ) ≤ rtol · E, ρ
+    the ratio of the last two gains) is a float64 statement about the answer.
+    """
+    op32 = solver.op
+    op64 = StiffnessOperator(op32.model, device=op32.device)
+    t0 = time.perf_counter()
+    f = op64.load(gamma).numpy().astype(np.float64)
+    e_aff = float(op64.response(op64.zeros(), gamma)[1].sum())
+    x = np.zeros(op32.n) if x0 is None else np.asarray(x0, dtype=np.float64).copy()
+    gains, its, hist = [], 0, []
+    eref = None
+    est = np.inf
+    status = "maxiter"
+    for outer in range(max_outer):
+        xd = op64.asarray(x)
+        r = op64.residual(xd, gamma).numpy().astype(np.float64)
+        pi = -0.5 * float(x @ (f + r))
+        if outer == 0 and x0 is None:
+            d, info = solver.solve(gamma, rtol=FLOAT32_MIN_RTOL, delay=delay, verify=False)
+        else:
+            eref = min(abs(e_aff + pi), abs(pi)) or 1.0
+            d, info = solver.solve(gamma, rtol=FLOAT32_MIN_RTOL, delay=delay, verify=False, rhs=r, eref=eref)
+        its += info["iterations"]
+        hist.extend(info["residual_history"])
+        kd = op64.matvec(op64.asarray(d), op64.zeros()).numpy().astype(np.float64)
+        gain = float(r @ d) - 0.5 * float(d @ kd)  # Π(x) − Π(x + d)
+        x = x + d
+        pi_new = pi - gain
+        eref = min(abs(e_aff + pi_new), abs(pi_new)) or 1.0
+        gains.append(gain)
+        if not np.isfinite(gain) or gain < -1e-14 * abs(pi_new):
+            status = "diverged"
+            break
+        if len(gains) >= 2 and gains[-2] > 0:
+            rho = min(max(gain, 0.0) / gains[-2], 0.99)
+            est = max(gain, 0.0) * rho / (1.0 - rho) / eref
+            if est <= rtol:
+                status = "converged"
+                break
+    r = op64.residual(op64.asarray(x), gamma).numpy().astype(np.float64)
+    fnorm = float(np.linalg.norm(f)) or 1.0
+    out = {
+        "method": f"pcg-{solver.P.kind}",
+        "device": op32.device,
+        "precision": "float32",
+        "iterations": its,
+        "outer_iterations": len(gains),
+        "refinement_gains": gains,
+        "relative_residual": float(np.linalg.norm(r)) / fnorm,
+        "energy_error_estimate": float(est),
+        "energy_reference": float(eref),
+        "potential": -0.5 * float(x @ (f + r)),
+        "residual_history": hist,
+        "rtol": rtol,
+        "setup_seconds": solver.P.setup_seconds,
+        "solve_seconds": time.perf_counter() - t0,
+        "status": status,
+    }
+    if status != "converged":
+        raise ConvergenceError(
+            f"float32 PCG with float64 refinement did not reach rtol={rtol:g}: {status} after {len(gains)} "
+            f"refinement steps (gains {gains})", out)
+    return x, out
+
+
+__all__ = ["solve_pcg", "PCG", "stiffness_contrast"]

@@ -1,0 +1,57 @@
+"""Preconditioners for the matrix-free PCG, built once per realisation (pyamg style).
+
+    P = build_preconditioner(op_or_model, "schwarz", overlap=4.5)
+    print(P)                    # what it is, what its setup cost
+    solve_pcg(op, gamma, precond=P)   # reuse across a γ (or load) sweep
+
+Kinds: ``none``, ``jacobi`` and ``block_jacobi`` (Warp kernels on the
+operator's device), ``schwarz`` (two-level overlapping additive Schwarz, GDSW
+coarse space; host SciPy) and ``amg`` (pyamg smoothed aggregation; host).
+``auto`` = ``schwarz`` (the only one robust on the hard cases, docs/solver.md).
+"""
+
+from __future__ import annotations
+
+from ...errors import InputError
+from .amg import AMG
+from .base import HostPreconditioner, Preconditioner, stiffness_matrix
+from .jacobi import BlockJacobi, Jacobi
+from .schwarz import Schwarz
+
+KINDS = {"none": Preconditioner, "jacobi": Jacobi, "block_jacobi": BlockJacobi, "schwarz": Schwarz, "amg": AMG}
+
+
+def build_preconditioner(op_or_model, kind: str = "auto", k=None, device: str | None = None, **options) -> Preconditioner:
+    """Build a preconditioner of ``kind`` for a StiffnessOperator or a NetworkModel.
+
+    k: the assembled K if already at hand (else assembled from the Warp
+    element kernel); device: where device preconditioners live (default: the
+    operator's device, or ``cpu`` for a model); options: the kind's own
+    keyword arguments (e.g. ``overlap``, ``target_dofs``, ``coarse`` for
+    ``schwarz``; pyamg options for ``amg``).
+    """
+    from ..operator import StiffnessOperator
+
+    if isinstance(op_or_model, StiffnessOperator):
+        model = op_or_model.model
+        device = device or op_or_model.device
+        ke = op_or_model.element_matrices()
+    else:
+        model, ke = op_or_model, None
+        device = device or "cpu"
+    if kind == "auto":
+        kind = "schwarz"
+    if kind not in KINDS:
+        raise InputError(f"preconditioner={kind!r}: must be one of auto, {', '.join(KINDS)}")
+    if k is None:
+        k = stiffness_matrix(model, ke)
+    if kind == "none":
+        return Preconditioner(model.n_dof)
+    if kind in ("jacobi", "block_jacobi"):
+        if options:
+            raise InputError(f"preconditioner {kind!r} takes no options, got {sorted(options)}")
+        return KINDS[kind](model, k, device=device)
+    return KINDS[kind](model, k, **options)
+
+
+__all__ = ["build_preconditioner", "Preconditioner", "HostPreconditioner", "Jacobi", "BlockJacobi", "Schwarz", "AMG", "KINDS"]
