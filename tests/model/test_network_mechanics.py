@@ -213,3 +213,22 @@ def test_random_voronoi_at_extreme_bending_length_is_not_called_floppy():
     net = voronoi(n_seeds=400, width=20.0, seed=4)
     res = wf.shear(net, gamma=1e-5, mu=1.0, kappa=1e-10, solver="direct")  # l_b/l_c ~ 1e-5
     assert np.isfinite(res.G) and res.G > 0 and res.G_wall == pytest.approx(res.G, rel=1e-6)
+
+
+@pytest.mark.parametrize("boundary", ["walls", "lees_edwards"])
+def test_superlu_nested_dissection_equals_plain_superlu(composite, boundary):
+    """The geometric nested-dissection ordering changes speed, not the answer."""
+    from warpfibre.solve.direct import assemble_load, factorize, solve_direct
+    from warpfibre.solve.ordering import nested_dissection
+
+    model = build_model(composite, 1.0, 1e-5, boundary=boundary)
+    op = StiffnessOperator(model)
+    ke = op.element_matrices()
+    k, f = assemble_stiffness(model, ke), assemble_load(model, ke, 1e-5)
+    perm = nested_dissection(model.dof_coordinates(), k, leaf=16)
+    assert np.array_equal(np.sort(perm), np.arange(model.n_dof))
+    x_nd, info = solve_direct(k, f, factor=factorize(k, "superlu", coords=model.dof_coordinates()))
+    x_pl, _ = solve_direct(k, f, factor=factorize(k, "superlu"))
+    assert info["method"] == "direct-superlu-nd"
+    scale = np.abs(x_pl).max()
+    np.testing.assert_allclose(x_nd, x_pl, atol=1e-8 * scale)

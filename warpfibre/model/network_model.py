@@ -91,6 +91,18 @@ class NetworkModel:
     def family(self) -> np.ndarray:
         return self.network.family
 
+    def dof_coordinates(self) -> np.ndarray:
+        """(n_dof, 2) position of the node each free DOF belongs to (for orderings, patches)."""
+        out = np.zeros((self.n_dof, 2))
+        sd = self.dofs.segment_dofs
+        for end in range(2):
+            node = self.network.segments[:, end]
+            for c in range(3):
+                d = sd[:, 3 * end + c]
+                ok = d >= 0
+                out[d[ok]] = self.network.nodes[node[ok]]
+        return out
+
     def node_affine(self) -> np.ndarray:
         """(n_nodes, 3) affine displacement per unit γ: (y, 0, 0)."""
         out = np.zeros((self.network.n_nodes, 3))

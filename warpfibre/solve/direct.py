@@ -16,8 +16,9 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from ..errors import NetworkCannotBearShear
+from ..errors import InputError, NetworkCannotBearShear
 from ..model.network_model import NetworkModel
+from .ordering import nested_dissection
 
 try:  # optional: CHOLMOD
     from sksparse.cholmod import CholmodNotPositiveDefiniteError, cholesky  # type: ignore
@@ -58,7 +59,24 @@ class DirectFactor:
         return np.asarray(self._solve(b), dtype=np.float64)
 
 
-def check_mechanism(k: sp.spmatrix, threshold: float = 1e-14) -> None:
+def _superlu(k: sp.spmatrix, coords: np.ndarray | None):
+    """SuperLU of K (symmetric mode, no pivoting) in a nested-dissection order when
+    DOF coordinates are given (see :mod:`.ordering`); returns (lu, perm or None)."""
+    kc = k if sp.isspmatrix_csc(k) else sp.csc_matrix(k)
+    perm = None
+    spec = "MMD_AT_PLUS_A"
+    if coords is not None:
+        perm = nested_dissection(coords, kc)
+        kc = kc[perm][:, perm].tocsc()
+        spec = "NATURAL"
+    try:
+        lu = spla.splu(kc, permc_spec=spec, diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+    except RuntimeError as e:
+        raise NetworkCannotBearShear("mechanism", f"stiffness matrix is singular ({e})") from None
+    return lu, perm, kc
+
+
+def check_mechanism(k: sp.spmatrix, threshold: float = 1e-14, coords: np.ndarray | None = None) -> None:
     """Raise NetworkCannotBearShear("mechanism") if K has a zero-energy mode.
 
     Used for hinged networks, whose rigidity the load-path check cannot
@@ -66,11 +84,7 @@ def check_mechanism(k: sp.spmatrix, threshold: float = 1e-14) -> None:
     diagonal entry (ratio ~ 1e-16); near-floppy but rigid bending modes of the
     stiffness contrasts studied stay far above ``threshold``.
     """
-    kc = k if sp.isspmatrix_csc(k) else sp.csc_matrix(k)
-    try:
-        lu = spla.splu(kc, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
-    except RuntimeError as e:
-        raise NetworkCannotBearShear("mechanism", f"stiffness matrix is singular ({e})") from None
+    lu, _, kc = _superlu(k, coords)
     ratio = np.abs(lu.U.diagonal()) / np.abs(kc.diagonal()[lu.perm_c])
     if ratio.min() <= threshold:
         raise NetworkCannotBearShear(
@@ -80,8 +94,11 @@ def check_mechanism(k: sp.spmatrix, threshold: float = 1e-14) -> None:
         )
 
 
-def factorize(k: sp.csr_matrix, method: str = "auto") -> DirectFactor:
+def factorize(k: sp.spmatrix, method: str = "auto", coords: np.ndarray | None = None) -> DirectFactor:
     """Factorise K with ``cholmod`` (if installed), ``superlu`` or ``auto``.
+
+    coords: (n_dof, 2) DOF positions; SuperLU then uses a geometric nested
+    dissection ordering (~20x faster than its own orderings at 3e5 DOF).
 
     An exactly singular K raises NetworkCannotBearShear("mechanism"); use
     :func:`check_mechanism` where zero-energy modes are possible (hinged).
@@ -98,13 +115,17 @@ def factorize(k: sp.csr_matrix, method: str = "auto") -> DirectFactor:
             raise NetworkCannotBearShear("mechanism", f"K is not positive definite: {e}") from None
         return DirectFactor(k, "cholmod", time.perf_counter() - t0, f)
     if method != "superlu":
-        raise ValueError(f"direct method={method!r}: must be 'auto', 'cholmod' or 'superlu'")
-    try:
-        lu = spla.splu(k if sp.isspmatrix_csc(k) else sp.csc_matrix(k), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                       options={"SymmetricMode": True})
-    except RuntimeError as e:
-        raise NetworkCannotBearShear("mechanism", f"stiffness matrix is singular ({e})") from None
-    return DirectFactor(k, "superlu", time.perf_counter() - t0, lu.solve)
+        raise InputError(f"method={method!r}: the direct solver takes 'auto', 'cholmod' or 'superlu'")
+    lu, perm, _ = _superlu(k, coords)
+    if perm is None:
+        return DirectFactor(k, "superlu", time.perf_counter() - t0, lu.solve)
+
+    def solve(b: np.ndarray) -> np.ndarray:
+        x = np.empty_like(b, dtype=np.float64)
+        x[perm] = lu.solve(np.asarray(b, dtype=np.float64)[perm])
+        return x
+
+    return DirectFactor(k, "superlu-nd", time.perf_counter() - t0, solve)
 
 
 def solve_direct(

@@ -71,9 +71,10 @@ def solve_model(
         ke = op.element_matrices()
         k = assemble_stiffness(model, ke)
         f = assemble_load(model, ke, gamma)
+        coords = model.dof_coordinates()
         if model.joints == "hinged" and "factor" not in solver_options:
-            check_mechanism(k)
-        factor = solver_options.pop("factor", None) or factorize(k, solver_options.pop("method", "auto"))
+            check_mechanism(k, coords=coords)
+        factor = solver_options.pop("factor", None) or factorize(k, solver_options.pop("method", "auto"), coords=coords)
         w, info = solve_direct(k, f, factor=factor, refine=solver_options.pop("refine", 2))
         if solver_options:
             raise InputError(f"unknown direct solver options: {sorted(solver_options)}")
