@@ -1,26 +1,20 @@
-"""Shared plumbing of the seed-paper studies: scene -> ensemble -> store -> figure.
+"""Shared plumbing of the seed-paper studies: scene -> package runner (+ hooks) -> analysis -> figure.
 
 Every study script is ``python studies/figN_*.py --scale tiny|small|paper --out DIR``.
-It loads ``studies/scenes/<study>_<scale>.toml`` (a normal warpfibre scene,
-:func:`warpfibre.scene.load_scene`), runs every (sweep point, realisation)
-with :func:`run_scene`, writes the zarr results store
-(:class:`warpfibre.store.ResultStore`, layout in docs/store.md) to
-``DIR/<study>.zarr`` plus an ``analysis`` group with the study's derived
-arrays (maps, curves, fits), and saves ``DIR/<study>.png`` / ``.pdf``.
+It loads ``studies/scenes/<study>_<scale>.toml`` (a normal warpfibre scene)
+with the command-line overrides applied (:meth:`warpfibre.scene.Scene.with_overrides`),
+runs it with :func:`warpfibre.run.run_scene` into ``DIR/<study>.zarr``
+(resumable: re-running into the same DIR skips finished realisations), with
+solve hooks where a study reduces per-segment data in memory (maps,
+curves: stored with each point under ``hooks/<name>``), writes the study's
+derived arrays to ``analysis/<name>`` (:meth:`ResultStore.write_analysis`)
+and saves ``DIR/<study>.png`` / ``.pdf`` and ``DIR/<study>_summary.json``.
 
-Scene conventions used here (all in the scene schema):
-
-* ``materials.lb_over_lc`` -> kappa = mu (l_b/l_c * l_c)^2 with the *measured*
-  l_c of each realisation (:func:`warpfibre.geometry.network_stats`);
-* ``inclusion.length_over_lc`` -> L_i = ratio * measured l_c;
-* ``inclusion.mu_ratio`` -> mu_i = ratio * mu; ``inclusion.lb_ratio`` ->
-  kappa_i = mu_i (ratio * l_b)^2; ``inclusion.kappa_ratio`` -> kappa_i = ratio * kappa;
-* realisation k uses geometry seed ``base_seed + k`` at every sweep point, so
-  each composite is paired with its own base network (H0 solved once per
-  base network and material set, shared across the sweep).
-
-The runner here is a thin serial loop; ``warpfibre.run`` (the package
-runner) is used instead when it provides ``run_scene`` (see :func:`run_scene`).
+Scene conventions (all in the scene schema; see warpfibre.run): kappa from
+``materials.lb_over_lc`` and L_i from ``inclusion.length_over_lc`` use the
+*measured* l_c of each realisation; realisation k uses geometry seed
+``base_seed + k`` at every sweep point, so each composite is paired with its
+own base network (H0 solved once per base network and material set).
 """
 
 from __future__ import annotations
@@ -30,9 +24,8 @@ import json
 import math
 import os
 import platform
-import time
+import sys
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
@@ -50,6 +43,10 @@ def parse_args(study: str, description: str, argv=None) -> argparse.Namespace:
     p.add_argument("--scene", default=None, help="scene TOML to use instead of studies/scenes/<study>_<scale>.toml")
     p.add_argument("--device", default=None, help="override solver.device of the scene (cpu, cuda, cuda:N)")
     p.add_argument("--realisations", type=int, default=None, help="override ensemble.realisations")
+    p.add_argument("--solver-option", action="append", default=[], metavar="KEY=VALUE",
+                   help="override solver.options.KEY (value parsed as TOML, else a string); repeatable")
+    p.add_argument("--workers", default=None, help="dask workers (N or 'gpu'); default serial")
+    p.add_argument("--overwrite", action="store_true", help="discard an existing store instead of resuming it")
     p.add_argument("--quiet", action="store_true")
     a = p.parse_args(argv)
     a.study = study
@@ -63,27 +60,51 @@ def scene_path(study: str, scale: str, part: str | None = None) -> Path:
     return SCENES / f"{name}_{scale}.toml"
 
 
+def overrides(args) -> dict:
+    """The scene overrides given on the command line (dotted key paths)."""
+    import tomllib
+
+    o: dict = {}
+    if args.device:
+        o["solver.device"] = args.device
+    if args.realisations:
+        o["ensemble.realisations"] = int(args.realisations)
+    for kv in args.solver_option:
+        k, sep, v = kv.partition("=")
+        if not sep or not k:
+            raise SystemExit(f"--solver-option {kv!r}: expected KEY=VALUE")
+        try:
+            val = tomllib.loads(f"v = {v}")["v"]
+        except tomllib.TOMLDecodeError:
+            val = v
+        o[f"solver.options.{k}"] = val
+    return o
+
+
 def load(args, part: str | None = None):
-    """The study's scene for ``args.scale`` (with the command-line overrides applied)."""
+    """The study's scene for ``args.scale`` with the command-line overrides applied (and recorded)."""
     from warpfibre.scene import load_scene
 
     path = Path(args.scene) if (args.scene and part is None) else scene_path(args.study, args.scale, part)
-    scene = load_scene(path)
-    if args.device or args.realisations:
-        import tomllib
-
-        raw = tomllib.loads(scene.text)
-        if args.device:
-            raw.setdefault("solver", {})["device"] = args.device
-        if args.realisations:
-            raw.setdefault("ensemble", {})["realisations"] = int(args.realisations)
-        scene = load_scene(raw, source=str(path))
-        object.__setattr__(scene, "text", scene.text or _to_toml_comment(raw))
-    return scene
+    return load_scene(path).with_overrides(overrides(args))
 
 
-def _to_toml_comment(raw: dict) -> str:
-    return "# scene given as a dict (command-line overrides)\n# " + json.dumps(raw)
+def run(scene, args, hooks=None, store_name: str | None = None):
+    """Run ``scene`` with the package runner into ``args.out/<name>.zarr`` (resuming it).
+
+    hooks: ``{name: callable(warpfibre.run.Solve)}`` (see warpfibre.run).
+    Returns (store opened for writing analyses, xarray.Dataset of the root arrays, RunSummary).
+    """
+    from warpfibre.run import run_scene
+    from warpfibre.store import open_store
+
+    path = Path(args.out) / f"{store_name or scene.name}.zarr"
+    summary = run_scene(scene, path, resume=True, overwrite=args.overwrite, workers=args.workers,
+                        progress=not args.quiet and sys.stderr.isatty(), hooks=hooks)
+    if not args.quiet:
+        print(summary)
+    st = open_store(path, mode="r+")
+    return st, st.dataset(), summary
 
 
 def cpu_model() -> str:
@@ -107,189 +128,6 @@ def device_name(device: str) -> str:
     return cpu_model()
 
 
-# ------------------------------------------------------------ realising
-def build_base(net_cfg: dict, seed: int):
-    """The base network of a resolved ``network`` section for one geometry seed."""
-    import warpfibre as wf
-
-    kind = net_cfg["kind"]
-    if kind == "voronoi":
-        return wf.voronoi(n_seeds=net_cfg["n_seeds"], width=net_cfg["width"], height=net_cfg["height"], seed=seed)
-    if kind == "mikado":
-        return wf.mikado(net_cfg["n_fibres"], net_cfg["length"], net_cfg["width"], net_cfg["height"], seed=seed)
-    from warpfibre.geometry import load_network
-
-    return load_network(net_cfg["path"])
-
-
-def base_kappa(mat: dict, l_c: float) -> float:
-    mu = float(mat["mu"])
-    if mat.get("kappa") is not None:
-        return float(mat["kappa"])
-    lb = float(mat["lb"]) if mat.get("lb") is not None else float(mat["lb_over_lc"]) * l_c
-    return mu * lb * lb
-
-
-def inclusion_params(inc: dict, mu: float, kappa: float, l_c: float, net_cfg: dict):
-    """(L_i, theta_i, mu_i, kappa_i) of an inclusion section."""
-    from warpfibre.scene.scene import inclusion_angle, inclusion_length
-
-    L_i = inclusion_length(inc, l_c, net_cfg)
-    th = inclusion_angle(inc)
-    mu_i = float(inc["mu"]) if inc.get("mu") is not None else float(inc["mu_ratio"]) * mu
-    if inc.get("kappa") is not None:
-        kap_i = float(inc["kappa"])
-    elif inc.get("kappa_ratio") is not None:
-        kap_i = float(inc["kappa_ratio"]) * kappa
-    else:
-        lb_i = float(inc["lb_ratio"]) * math.sqrt(kappa / mu)
-        kap_i = mu_i * lb_i * lb_i
-    return L_i, th, mu_i, kap_i
-
-
-def _solve(net, cfg: dict, mu: float, kappa: float, outputs: tuple[str, ...]):
-    import warpfibre as wf
-
-    m, s = cfg["model"], cfg["solver"]
-    opts = dict(s.get("options") or {})
-    if s.get("rtol") is not None:
-        opts["rtol"] = s["rtol"]
-    return wf.shear(
-        net, gamma=cfg["loading"]["gamma"], mu=mu, kappa=kappa, boundary=cfg["loading"]["boundary"],
-        joints=m["joints"], element=m["element"], elements_per_segment=m["elements_per_segment"],
-        shear_ratio=m["shear_ratio"], prune_floating=m["prune_floating"], solver=s["method"],
-        device=s["device"], precision=s["precision"], outputs=outputs, **opts,
-    )
-
-
-def _energy_table(res) -> np.ndarray:
-    e = res.energy
-    rows = []
-    for fam in (e, e.base, e.inclusion):
-        rows.append([fam.stretch + fam.bend + fam.shear, fam.stretch, fam.bend, fam.shear])
-    return np.array(rows)
-
-
-def _delta_theta(res, cfg: dict, l_c: float, seed: int):
-    from warpfibre.analysis import angular_nonaffinity
-    from warpfibre.scene import delta_theta_edges
-
-    net = res.model.network
-    edges = delta_theta_edges(cfg["outputs"]) * l_c
-    n_pairs = int(cfg["outputs"]["delta_theta_pairs"]) or None
-    an = angular_nonaffinity(net, res.displacement, res.gamma, edges, n_pairs=n_pairs, seed=seed,
-                             nodes=np.asarray(net.wall) == 0, boundary=cfg["loading"]["boundary"],
-                             per_bin=n_pairs is not None)
-    return an
-
-
-# -------------------------------------------------------------- running
-def run_scene(scene, out: Path, hook: Callable | None = None, quiet: bool = False, store_name: str | None = None):
-    """Solve every (sweep point, realisation) of ``scene``; write the results store.
-
-    hook(point, realisation, cfg, res, res0, info): called after each solve
-    with the composite result ``res`` (or the base result when the scene has
-    no inclusion), the paired base result ``res0`` (None without inclusion)
-    and ``info`` (l_c, L_i, ...); studies accumulate maps there. Returns
-    (store, xarray.Dataset of the root arrays, wall seconds).
-    """
-    from warpfibre.store import ResultStore
-
-    store_path = Path(out) / f"{store_name or scene.name}.zarr"
-    st = ResultStore.prepare(store_path, scene, overwrite=True)
-    t_start = time.perf_counter()
-    R, P = scene.n_realisations, scene.n_points
-    base_cache: dict = {}
-    solve_cache: dict = {}
-    need = set(scene.outputs)
-    for k in range(R):
-        seed = scene.seed(k)
-        base_cache.clear()
-        solve_cache.clear()
-        for i in range(P):
-            t0 = time.perf_counter()
-            cfg = scene.point_config(i)
-            ncfg = cfg["network_resolved"]
-            nkey = json.dumps(ncfg, sort_keys=True)
-            if nkey not in base_cache:
-                base = build_base(ncfg, seed)
-                from warpfibre.geometry import network_stats
-
-                base_cache[nkey] = (base, network_stats(base).l_c)
-            base, l_c = base_cache[nkey]
-            mu = float(cfg["materials"]["mu"])
-            kappa = base_kappa(cfg["materials"], l_c)
-            want = tuple(o for o in ("segment_energy", "displacement") if o in need or
-                         (o == "displacement" and need & {"nonaffine", "delta_theta"}))
-            if hook is not None:
-                want = ("segment_energy", "displacement")
-            skey = json.dumps([nkey, cfg["materials"], cfg["loading"], cfg["model"], cfg["solver"]], sort_keys=True)
-            inc = cfg.get("inclusion")
-            res0, base_s = None, float("nan")
-            try:
-                if inc is not None:
-                    if skey not in solve_cache:
-                        tb = time.perf_counter()
-                        solve_cache[skey] = (_solve(base, cfg, mu, kappa, want), time.perf_counter() - tb)
-                    res0, base_s = solve_cache[skey]
-                    L_i, th, mu_i, kap_i = inclusion_params(inc, mu, kappa, l_c, ncfg)
-                    net = base.with_inclusion(length=L_i, angle=th, mu=mu_i, kappa=kap_i)
-                else:
-                    L_i = th = mu_i = kap_i = float("nan")
-                    net = base
-                res = _solve(net, cfg, mu, kappa, want)
-            except Exception as e:  # recorded, the study goes on
-                st.write_failure(k, i, f"{type(e).__name__}: {e}")
-                if not quiet:
-                    print(f"  point {i} realisation {k}: FAILED {type(e).__name__}: {e}")
-                continue
-            mnet = res.model.network
-            sc = {
-                "H": res.energy.total, "G": res.G, "G_affine": res.G_affine, "G_over_affine": res.G / res.G_affine,
-                "G_stress": res.G_stress, "G_wall": res.G_wall, "l_c": l_c, "kappa": kappa,
-                "l_b": math.sqrt(kappa / mu), "n_nodes": mnet.n_nodes, "n_segments": mnet.n_segments,
-                "n_dof": res.solver.get("n_dof", -1), "solver_iterations": res.solver.get("iterations", 0),
-                "solver_residual": res.solver.get("relative_residual", float("nan")),
-                "solver_seconds": res.solver.get("seconds", float("nan")),
-            }
-            if "energies" in need:
-                sc["energy"] = _energy_table(res)
-            if inc is not None:
-                H0 = res0.energy.total
-                sc.update(H0=H0, G0=res0.G, dH_over_H0=(res.energy.total - H0) / H0, L_i=L_i, angle_i=th,
-                          mu_i=mu_i, kappa_i=kap_i, n_inclusion_segments=int(np.sum(mnet.family == 1)),
-                          base_seconds=base_s)
-                if "energies" in need:
-                    sc["energy_H0"] = _energy_table(res0)[0]
-            info = dict(l_c=l_c, L_i=L_i, angle=th, mu=mu, kappa=kappa, mu_i=mu_i, kappa_i=kap_i, seed=seed,
-                        network=ncfg)
-            if "nonaffine" in need:
-                from warpfibre.analysis import nonaffine_displacement
-
-                na = nonaffine_displacement(mnet, res.displacement, res.gamma, cfg["loading"]["boundary"])
-                sc["nonaffine_mean"] = float(na.mean())
-                sc["nonaffine_rms"] = float(np.sqrt(np.mean(na**2)))
-            if "delta_theta" in need:
-                an = _delta_theta(res, cfg, l_c, seed)
-                sc["delta_theta"] = an.gamma_r
-                sc["delta_theta_counts"] = an.counts
-                info["delta_theta"] = an
-            if hook is not None:
-                hook(i, k, cfg, res, res0, info)
-            sc["seconds"] = time.perf_counter() - t0
-            st.write_point(k, i, sc)
-            if not quiet:
-                extra = f" dH/H0={sc['dH_over_H0']:.4g}" if inc is not None else f" G/G_aff={sc['G_over_affine']:.3g}"
-                print(f"  r{k} p{i} [{scene.point_label(i)}] n_dof={sc['n_dof']}{extra} ({sc['seconds']:.2f} s)",
-                      flush=True)
-    wall = time.perf_counter() - t_start
-    dev = scene.data["solver"]["device"]
-    st.record_run({"runner": "studies/_common.run_scene", "device": dev, "device_name": device_name(dev),
-                   "wall_seconds": wall, "finished": time.strftime("%Y-%m-%dT%H:%M:%S")})
-    st.consolidate()
-    return st, st.dataset(), wall
-
-
 # -------------------------------------------------------- post-processing
 def mean_sem(a, axis=-1):
     """Mean and standard error of the mean over ``axis`` (NaN = failed/missing ignored)."""
@@ -302,17 +140,11 @@ def mean_sem(a, axis=-1):
 
 
 def write_analysis(store, group: str, data: dict, attrs: dict | None = None):
-    """Write the study's derived arrays into ``<store>/analysis/<group>`` (an xarray group).
+    """Write the study's derived arrays into ``<store>/analysis/<group>`` (atomically).
 
     data: name -> (dims, array) as for :class:`xarray.Dataset`.
     """
-    import xarray as xr
-
-    ds = xr.Dataset({k: (dims, np.asarray(arr)) for k, (dims, arr) in data.items()})
-    ds.attrs.update(_jsonable(attrs or {}))
-    ds.to_zarr(store.path, group=f"analysis/{group}", mode="w", consolidated=False)
-    store.consolidate()
-    return ds
+    return store.write_analysis(group, data, _jsonable(attrs or {}))
 
 
 def _jsonable(x):
@@ -327,6 +159,15 @@ def _jsonable(x):
     if isinstance(x, float) and not math.isfinite(x):
         return None
     return x
+
+
+def wall_seconds(store) -> float:
+    """Total wall time of every run recorded in the store (a resumed study adds up its runs)."""
+    return float(sum(r.get("seconds") or 0.0 for r in store.attrs.get("runs", [])))
+
+
+def run_device(scene) -> str:
+    return device_name(scene.data["solver"]["device"])
 
 
 def save_figure(fig, out: Path, name: str, dpi: int = 110):
@@ -367,6 +208,37 @@ def sizes(ds, point=None) -> dict:
     if "L_i" in ds:
         out["L_i_over_lc"] = np.nanmean(ds["L_i"].values / lc, axis=1)
     return out
+
+
+# ---------------------------------------------------------- binned maps
+def map_extent(scene) -> tuple[float, float, float, float]:
+    """Map extent in length units: the smallest box of the scene's points, centred on the inclusion."""
+    half = 0.5 * min(n["width"] for n in scene.networks)
+    return (-half, half, -half, half)
+
+
+def map_bins(args) -> int:
+    return 40 if args.scale != "paper" else 90
+
+
+def combine_maps(parts, scale: float = 1.0, quantity: str = ""):
+    """A realisation-averaged FieldMap from per-solve ``(x_edges, y_edges, sum, counts)``.
+
+    Equals the map accumulated over the same samples at once; positions divided by ``scale``.
+    """
+    from warpfibre.analysis import FieldMap
+
+    parts = list(parts)
+    xe, ye = parts[0][0] / scale, parts[0][1] / scale
+    sums = np.sum([p[2] for p in parts], axis=0)
+    counts = np.sum([p[3] for p in parts], axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = np.where(counts > 0, sums / counts, np.nan)
+    total = sums / len(parts)
+    area = np.outer(np.diff(xe), np.diff(ye))
+    return FieldMap(x_edges=xe, y_edges=ye, mean=mean, counts=counts.astype(np.int64), total=total,
+                    density=total / area, n_realisations=len(parts), quantity=quantity,
+                    attrs={"x_label": f"x / {scale:g}", "y_label": f"y / {scale:g}"})
 
 
 # --------------------------------------------------- inclusion-frame regions

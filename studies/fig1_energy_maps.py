@@ -11,9 +11,30 @@ along its body, relative to the far field (> 0.35 L_i from the inclusion).
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 import _common as C
+
+PARTS = {"total": [0, 1, 2], "stretch": [0], "bend": [1]}
+
+
+def energy_hook(solve, bins, extent):
+    """Per solve: tip/body ratios and the binned base-energy map (sums, counts) of each part."""
+    from warpfibre.analysis import segment_energy_map
+
+    net, e = solve.network, solve.result.segment_energy
+    base = net.family == 0
+    mid, ell = net.segment_midpoints()[base], net.segment_lengths()[base]
+    out = {}
+    for part, cols in PARTS.items():
+        r = C.region_ratios(net, e[base][:, cols].sum(axis=1), mid, ell)
+        out[f"{part}_ratios"] = np.array([r["tips"], r["body"]])
+        fm = segment_energy_map([(net, e)], bins=bins, extent=extent, part=part)
+        out[f"{part}_sum"], out[f"{part}_counts"] = fm.total, fm.counts
+    out["x_edges"], out["y_edges"] = fm.x_edges, fm.y_edges
+    return out
 
 
 def main(argv=None):
@@ -24,39 +45,25 @@ def main(argv=None):
     import matplotlib.pyplot as plt
     from matplotlib.colors import LogNorm
 
-    from warpfibre.analysis import segment_energy_map
-
     scene = C.load(args)
     print(scene.summary())
-    samples = {}  # kind -> list of (network, segment_energy)
-    ratios = {}  # kind -> part -> list of {tips, body}
-
-    def hook(i, k, cfg, res, res0, info):
-        kind = info["network"]["kind"]
-        net, e = res.model.network, res.segment_energy
-        samples.setdefault(kind, []).append((net, e))
-        base = net.family == 0
-        mid = net.segment_midpoints()[base]
-        ell = net.segment_lengths()[base]
-        for part, cols in (("total", [0, 1, 2]), ("stretch", [0]), ("bend", [1])):
-            val = e[base][:, cols].sum(axis=1)
-            ratios.setdefault(kind, {}).setdefault(part, []).append(C.region_ratios(net, val, mid, ell))
-
-    st, ds, wall = C.run_scene(scene, args.out, hook=hook, quiet=args.quiet)
+    hook = functools.partial(energy_hook, bins=C.map_bins(args), extent=C.map_extent(scene))
+    st, ds, _ = C.run(scene, args, hooks={"energy_maps": hook})
+    wall = C.wall_seconds(st)
     lc = float(np.nanmean(ds["l_c"].values))
-    half = 0.5 * min(c["network_resolved"]["width"] for c in (scene.point_config(i) for i in range(scene.n_points))) / lc
-    nb = 40 if args.scale != "paper" else 90
-    ext = (-half, half, -half, half)
-    maps = {}
-    for kind, smp in samples.items():
-        for part in ("total", "stretch", "bend"):
-            maps[kind, part] = segment_energy_map(smp, bins=nb, extent=ext, part=part, scale=lc)
+    kind_of = [n["kind"] for n in scene.networks]
+    per_kind = {}  # kind -> list of per-solve hook results
+    for (k, i), r in st.hook_results("energy_maps").items():
+        per_kind.setdefault(kind_of[i], []).append(r)
+    maps = {(kind, part): C.combine_maps([(r["x_edges"], r["y_edges"], r[f"{part}_sum"], r[f"{part}_counts"])
+                                          for r in rs], scale=lc)
+            for kind, rs in per_kind.items() for part in PARTS}
 
     summary = {"wall_seconds": wall, "realisations": scene.n_realisations,
-               "device": C.device_name(scene.data["solver"]["device"])}
+               "device": C.run_device(scene)}
     rows = []
-    for kind in samples:
-        sel = [i for i in range(scene.n_points) if scene.point_config(i)["network_resolved"]["kind"] == kind]
+    for kind in per_kind:
+        sel = [i for i in range(scene.n_points) if kind_of[i] == kind]
         dh = ds["dH_over_H0"].values[sel].ravel()
         lci = ds["l_c"].values[sel].ravel()
         net = scene.point_config(sel[0])["network_resolved"]
@@ -65,15 +72,15 @@ def main(argv=None):
         if kind == "mikado":
             d["L_over_lc"] = float(np.nanmean(net["length"] / lci))
         for part in ("total", "stretch", "bend"):
-            for reg in ("tips", "body"):
-                d[f"{part}_{reg}"] = C.mean_sem([r[reg] for r in ratios[kind][part]], 0)
+            for j, reg in enumerate(("tips", "body")):
+                d[f"{part}_{reg}"] = C.mean_sem([r[f"{part}_ratios"][j] for r in per_kind[kind]], 0)
             rows.append([kind, part, "%.2f ± %.2f" % d[f"{part}_tips"], "%.3f ± %.3f" % d[f"{part}_body"]])
         summary[kind] = d
     C.print_table("base energy per fibre length, relative to the far field (mean ± s.e.m. over realisations)",
                   ["network", "part", "tips (r < 0.1 L_i)", "body (|x|<0.3 L_i, |y|<0.05 L_i)"], rows)
 
     # figure: Fig. 1 (total, both) + Fig. 4 (Mikado stretch, bend)
-    panels = [(k, "total") for k in ("voronoi", "mikado") if k in samples] + [("mikado", "stretch"), ("mikado", "bend")]
+    panels = [(k, "total") for k in ("voronoi", "mikado") if k in per_kind] + [("mikado", "stretch"), ("mikado", "bend")]
     panels = [p for p in panels if p in maps]
     fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.8), squeeze=False)
     for ax, (kind, part) in zip(axes[0], panels):

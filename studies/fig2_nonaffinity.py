@@ -15,6 +15,20 @@ import numpy as np
 import _common as C
 
 
+def delta_theta_hook(solve):
+    """Γ(r) of one solve: interior cross-links, outputs.delta_theta_pairs random pairs in each r bin."""
+    from warpfibre.analysis import angular_nonaffinity
+    from warpfibre.scene import delta_theta_edges
+
+    res, o = solve.result, solve.config["outputs"]
+    net = res.model.network
+    n_pairs = int(o["delta_theta_pairs"]) or None
+    an = angular_nonaffinity(net, res.displacement, res.gamma, delta_theta_edges(o) * solve.scalars["l_c"],
+                             n_pairs=n_pairs, seed=solve.seed, nodes=np.asarray(net.wall) == 0,
+                             boundary=solve.config["loading"]["boundary"], per_bin=n_pairs is not None)
+    return {"gamma_r": an.gamma_r, "counts": an.counts}
+
+
 def main(argv=None):
     args = C.parse_args("fig2_nonaffinity", __doc__.splitlines()[0], argv)
     import matplotlib
@@ -26,15 +40,18 @@ def main(argv=None):
 
     scene = C.load(args)
     print(scene.summary())
-    st, ds, wall = C.run_scene(scene, args.out, quiet=args.quiet)
+    st, ds, _ = C.run(scene, args, hooks={"delta_theta": delta_theta_hook})
+    wall = C.wall_seconds(st)
     cfgs = [scene.point_config(i) for i in range(scene.n_points)]
     e = delta_theta_edges(scene.data["outputs"])
     rc = np.sqrt(e[1:] * e[:-1])  # geometric bin centres, r / l_c
-    g = ds["delta_theta"].values  # (point, realisation, r_bin)
+    g = np.full((scene.n_points, scene.n_realisations, len(rc)), np.nan)  # (point, realisation, r_bin)
+    for (k, i), r in st.hook_results("delta_theta").items():
+        g[i, k] = r["gamma_r"]
     m, s = C.mean_sem(g, axis=1)
     Gr = ds["G_over_affine"].values
     summary = {"wall_seconds": wall, "realisations": scene.n_realisations,
-               "device": C.device_name(scene.data["solver"]["device"]), "r_over_lc": rc, "points": []}
+               "device": C.run_device(scene), "r_over_lc": rc, "points": []}
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), sharey=True)
     rows = []
     L_lc = None

@@ -11,9 +11,34 @@ network).
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 import _common as C
+
+
+def nonaffine_hook(solve, bins, extent):
+    """Per solve: [tips/far field, mean within 0.6 L_i, same without inclusion] and the binned map."""
+    from warpfibre.analysis import nonaffine_displacement, nonaffine_map
+
+    res, res0 = solve.result, solve.base
+    bc = solve.config["loading"]["boundary"]
+    net = res.model.network
+    na = nonaffine_displacement(net, res.displacement, res.gamma, bc)
+    keep = np.zeros(net.n_nodes, bool)
+    keep[net.segments[net.family == 0].ravel()] = True
+    keep &= np.asarray(net.wall) == 0
+    r = C.region_ratios(net, na[keep], net.nodes[keep], np.ones(keep.sum()))
+    p, L_i = C.inclusion_frame(net, net.nodes[keep])
+    near = np.hypot(p[:, 0], p[:, 1]) < 0.6 * L_i
+    n0 = res0.model.network
+    na0 = nonaffine_displacement(n0, res0.displacement, res0.gamma, bc)
+    p0, _ = C.inclusion_frame(net, n0.nodes)  # same centre and angle as the composite
+    near0 = (np.hypot(p0[:, 0], p0[:, 1]) < 0.6 * L_i) & (np.asarray(n0.wall) == 0)
+    fm = nonaffine_map([(net, res.displacement, res.gamma, bc)], bins=bins, extent=extent, exclude_walls=True)
+    return {"stats": np.array([r["tips"], na[keep][near].mean(), na0[near0].mean()]),
+            "sum": fm.total, "counts": fm.counts, "x_edges": fm.x_edges, "y_edges": fm.y_edges}
 
 
 def main(argv=None):
@@ -23,44 +48,26 @@ def main(argv=None):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from warpfibre.analysis import nonaffine_displacement, nonaffine_map
-
     scene = C.load(args)
     print(scene.summary())
-    bc = scene.data["loading"]["boundary"]
+    hook = functools.partial(nonaffine_hook, bins=C.map_bins(args), extent=C.map_extent(scene))
+    st, ds, _ = C.run(scene, args, hooks={"nonaffine_maps": hook})
+    wall = C.wall_seconds(st)
     samples, stats = {}, {}
-
-    def hook(i, k, cfg, res, res0, info):
-        net = res.model.network
-        samples.setdefault(i, []).append((net, res.displacement, res.gamma, bc))
-        na = nonaffine_displacement(net, res.displacement, res.gamma, bc)
-        keep = np.zeros(net.n_nodes, bool)
-        keep[net.segments[net.family == 0].ravel()] = True
-        keep &= np.asarray(net.wall) == 0
-        r = C.region_ratios(net, na[keep], net.nodes[keep], np.ones(keep.sum()))
-        p, L_i = C.inclusion_frame(net, net.nodes[keep])
-        near = np.hypot(p[:, 0], p[:, 1]) < 0.6 * L_i
-        n0 = res0.model.network
-        na0 = nonaffine_displacement(n0, res0.displacement, res0.gamma, bc)
-        p0, _ = C.inclusion_frame(net, n0.nodes)  # same centre and angle as the composite
-        near0 = (np.hypot(p0[:, 0], p0[:, 1]) < 0.6 * L_i) & (np.asarray(n0.wall) == 0)
-        stats.setdefault(i, []).append([r["tips"], na[keep][near].mean(), na0[near0].mean()])
-
-    st, ds, wall = C.run_scene(scene, args.out, hook=hook, quiet=args.quiet)
+    for (k, i), r in st.hook_results("nonaffine_maps").items():
+        samples.setdefault(i, []).append((r["x_edges"], r["y_edges"], r["sum"], r["counts"]))
+        stats.setdefault(i, []).append(r["stats"])
     lc = float(np.nanmean(ds["l_c"].values))
     cfgs = [scene.point_config(i) for i in range(scene.n_points)]
     kinds = sorted({c["network_resolved"]["kind"] for c in cfgs}, key=["voronoi", "mikado"].index)
     angles = sorted({float(c["inclusion"]["angle_deg"]) for c in cfgs})
-    half = 0.5 * min(c["network_resolved"]["width"] for c in cfgs) / lc
-    nb = 40 if args.scale != "paper" else 90
     fig, axes = plt.subplots(len(kinds), len(angles), figsize=(3.6 * len(angles), 3.3 * len(kinds)), squeeze=False)
     summary = {"wall_seconds": wall, "realisations": scene.n_realisations,
-               "device": C.device_name(scene.data["solver"]["device"])}
+               "device": C.run_device(scene)}
     rows, data = [], {}
     for r_, kind in enumerate(kinds):
         pts = [i for i, c in enumerate(cfgs) if c["network_resolved"]["kind"] == kind]
-        maps = {i: nonaffine_map(samples[i], bins=nb, extent=(-half, half, -half, half), scale=lc, exclude_walls=True)
-                for i in pts}
+        maps = {i: C.combine_maps(samples[i], scale=lc) for i in pts}
         vmax = max(float(np.nanpercentile(m.mean, 99)) for m in maps.values())
         summary[kind] = {"angle_deg": [], "tips_over_far": [], "near_mean": [], "near_mean_base": []}
         for c_, i in enumerate(sorted(pts, key=lambda i: cfgs[i]["inclusion"]["angle_deg"])):

@@ -25,12 +25,13 @@ def main(argv=None):
 
     scene = C.load(args)
     print(scene.summary())
-    st, ds, wall = C.run_scene(scene, args.out, quiet=args.quiet)
+    st, ds, _ = C.run(scene, args)
+    wall = C.wall_seconds(st)
     kinds = np.array([c["network_resolved"]["kind"] for c in (scene.point_config(i) for i in range(scene.n_points))])
     theta = ds["angle_i"].values[:, 0]
     dh = ds["dH_over_H0"].values
     m, s = C.mean_sem(dh, axis=1)
-    summary = {"wall_seconds": wall, "realisations": scene.n_realisations, "device": C.device_name(scene.data["solver"]["device"])}
+    summary = {"wall_seconds": wall, "realisations": scene.n_realisations, "device": C.run_device(scene)}
     fig, axes = plt.subplots(1, 2 if args.scale != "tiny" else 1, figsize=(10 if args.scale != "tiny" else 5, 3.8),
                              squeeze=False)
     ax = axes[0, 0]
@@ -87,7 +88,8 @@ def main(argv=None):
     if args.scale != "tiny":  # W-convergence of dH/H0 at pi/4
         sw = C.load(args, part="wconv")
         print(sw.summary())
-        st2, ds2, wall2 = C.run_scene(sw, args.out, quiet=args.quiet)
+        st2, ds2, _ = C.run(sw, args)
+        wall2 = C.wall_seconds(st2)
         W = np.array([sw.point_config(i)["network_resolved"]["width"] for i in range(sw.n_points)])
         lc = np.nanmean(ds2["l_c"].values, axis=1)
         Li = np.nanmean(ds2["L_i"].values, axis=1)

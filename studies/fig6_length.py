@@ -34,10 +34,11 @@ def main(argv=None):
     for ax, kind in zip(axes, ("voronoi", "mikado")):
         scene = C.load(args, part=kind)
         print(scene.summary())
-        st, ds, wall = C.run_scene(scene, args.out, quiet=args.quiet)
+        st, ds, _ = C.run(scene, args)
+        wall = C.wall_seconds(st)
         summary["wall_seconds"] += wall
         summary["realisations"][kind] = scene.n_realisations
-        summary["device"] = C.device_name(scene.data["solver"]["device"])
+        summary["device"] = C.run_device(scene)
         x = np.nanmean(ds["L_i"].values / ds["l_c"].values, axis=1)
         m, s = C.mean_sem(ds["dH_over_H0"].values, axis=1)
         lc = np.nanmean(ds["l_c"].values)

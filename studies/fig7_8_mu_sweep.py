@@ -36,10 +36,11 @@ def main(argv=None):
 
     scene = C.load(args)
     print(scene.summary())
-    st, ds, wall = C.run_scene(scene, args.out, quiet=args.quiet)
+    st, ds, _ = C.run(scene, args)
+    wall = C.wall_seconds(st)
     fig, axes = plt.subplots(2, 2, figsize=(10, 7.2))
     summary = {"wall_seconds": wall, "realisations": scene.n_realisations,
-               "device": C.device_name(scene.data["solver"]["device"]), "sets": []}
+               "device": C.run_device(scene), "sets": []}
     rows, curves = [], {"voronoi": [], "mikado": []}
     for pts in sets_of(scene, ds, "inclusion.mu_ratio"):
         cfg = scene.point_config(pts[0])

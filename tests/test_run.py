@@ -17,7 +17,8 @@ from tests.run_helpers import assert_same_results, tiny_scene
 from warpfibre.geometry import network_stats, voronoi
 from warpfibre.run import run_scene, solve_realisation
 from warpfibre.scene import load_scene
-from warpfibre.store import FAILED, OK, ResultStore, open_store
+from warpfibre.errors import InputError
+from warpfibre.store import FAILED, OK, ResultStore, StoreMismatch, open_store
 
 
 def test_serial_run_matches_direct_shear(tmp_path):
@@ -83,12 +84,108 @@ realisations = 2
     assert run_scene(p, tmp_path / "r.zarr", progress=False).skipped == 4
 
 
+def _probe_hook(solve):
+    """A solve hook that returns what it saw (used by the hook tests, serial and dask)."""
+    res, base = solve.result, solve.base
+    return {"where": np.array([solve.realisation, solve.point, solve.seed]),
+            "segment_energy_sum": res.segment_energy.sum(), "n_nodes": res.displacement.shape[0],
+            "H0": base.energy.total, "base_segments": base.model.network.n_segments,
+            "inclusion_segments": int((solve.network.family == 1).sum()), "l_c": solve.scalars["l_c"]}
+
+
+def test_hooks_see_each_solve_and_store_its_results(tmp_path):
+    scene = tiny_scene(tmp_path, realisations=2, angles=[0.0, 45.0])
+    seen = []
+
+    def hook(solve):
+        seen.append((solve.realisation, solve.point, solve.config["inclusion"]["angle_deg"]))
+        return _probe_hook(solve)
+
+    s = run_scene(scene, tmp_path / "r.zarr", progress=False, hooks={"probe": hook, "nothing": lambda solve: None})
+    assert s.done == 4 and sorted(seen) == [(0, 0, 0.0), (0, 1, 45.0), (1, 0, 0.0), (1, 1, 45.0)]
+    st = open_store(tmp_path / "r.zarr")
+    ds = xr.open_zarr(tmp_path / "r.zarr")
+    got = st.hook_results("probe")
+    assert sorted(got) == [(0, 0), (0, 1), (1, 0), (1, 1)]
+    for (k, i), r in got.items():
+        assert list(r["where"]) == [k, i, 7 + k]
+        assert float(r["segment_energy_sum"]) == pytest.approx(float(ds.H[i, k]), rel=1e-9)  # energies sum to H
+        assert float(r["H0"]) == float(ds.H0[i, k]) and float(r["l_c"]) == float(ds.l_c[i, k])
+        assert int(r["inclusion_segments"]) == int(ds.n_inclusion_segments[i, k]) > 0
+    assert set(st.hook_results("nothing")) == set(got)  # None: stored as an empty group
+    assert list(st.hook_results("probe", points=1)) == [(0, 1), (1, 1)]
+    assert "segment_energy" not in st.point_fields(0, 0)  # the scene asked for no fields: none stored
+    assert st.attrs["runs"][-1]["hooks"]["probe"].endswith("hook")
+    # resumable: nothing to redo, the hook is not called again
+    seen.clear()
+    assert run_scene(scene, tmp_path / "r.zarr", progress=False, hooks={"probe": hook}).skipped == 4 and not seen
+    # a new hook on a finished store: its points are re-solved (same numbers) so the hook sees every solve
+    s3 = run_scene(scene, tmp_path / "r.zarr", progress=False, hooks={"probe": hook, "later": _probe_hook})
+    assert (s3.done, s3.skipped) == (4, 0) and len(seen) == 4
+    assert set(open_store(tmp_path / "r.zarr").hook_results("later")) == set(got)
+    np.testing.assert_array_equal(xr.open_zarr(tmp_path / "r.zarr").H.values, ds.H.values)
+
+
+def test_hook_errors(tmp_path):
+    scene = tiny_scene(tmp_path, realisations=1, angles=[0.0])
+    with pytest.raises(InputError, match="mapping"):
+        run_scene(scene, tmp_path / "a.zarr", progress=False, hooks=_probe_hook)
+    with pytest.raises(InputError, match="name"):
+        run_scene(scene, tmp_path / "b.zarr", progress=False, hooks={"a/b": _probe_hook})
+
+    def broken(solve):
+        raise RuntimeError("bug in the study")
+
+    with pytest.raises(RuntimeError, match="bug in the study"):  # a hook bug stops the run ...
+        run_scene(scene, tmp_path / "c.zarr", progress=False, hooks={"x": broken})
+    assert (open_store(tmp_path / "c.zarr").status() == 0).all()  # ... and leaves the point pending
+    with pytest.raises(InputError, match="numeric"):
+        run_scene(scene, tmp_path / "c.zarr", progress=False, hooks={"x": lambda solve: {"s": np.array(["a"])}})
+    with pytest.raises(InputError, match="returned list"):
+        run_scene(scene, tmp_path / "c.zarr", progress=False, hooks={"x": lambda solve: [1.0]})
+    s = run_scene(scene, tmp_path / "c.zarr", progress=False, hooks={"x": lambda solve: {"one": 1.0}})
+    assert s.done == 1 and float(open_store(tmp_path / "c.zarr").hook_results("x")[0, 0]["one"]) == 1.0
+
+
+def test_overrides_are_recorded_as_the_scene_that_ran(tmp_path):
+    import tomllib
+
+    path = tiny_scene(tmp_path, realisations=3, angles=[0.0])
+    scene = load_scene(path)
+    over = scene.with_overrides({"ensemble.realisations": 1, "solver.options": {"refine": 2}})
+    assert over.n_realisations == 1 and over.data["solver"]["options"] == {"refine": 2}
+    assert over.fingerprint != scene.fingerprint and over.source == scene.source
+    assert load_scene(over.text).fingerprint == over.fingerprint  # the text *is* the overridden scene
+    assert over.overrides == {"ensemble.realisations": 1, "solver.options": {"refine": 2}}
+    assert over.with_overrides({"solver.device": "cpu"}).overrides["ensemble.realisations"] == 1
+    with pytest.raises(InputError, match="swept"):
+        scene.with_overrides({"inclusion.angle_deg": 10.0})
+    with pytest.raises(InputError, match="realisations"):  # re-validated
+        scene.with_overrides({"ensemble.realisations": -1})
+    s = run_scene(path, tmp_path / "r.zarr", progress=False, overrides={"ensemble.realisations": 1})
+    assert s.n_realisations == 1 and s.done == 1
+    st = open_store(tmp_path / "r.zarr")
+    a = st.attrs
+    assert a["scene_fingerprint"] == scene.with_overrides({"ensemble.realisations": 1}).fingerprint
+    assert tomllib.loads(a["scene_toml"])["ensemble"]["realisations"] == 1
+    assert a["scene_overrides"] == {"ensemble.realisations": 1} and st.scene.n_realisations == 1
+    # resuming needs the same overrides (else it is another scene)
+    assert run_scene(path, tmp_path / "r.zarr", progress=False, overrides={"ensemble.realisations": 1}).skipped == 1
+    with pytest.raises(StoreMismatch):
+        run_scene(path, tmp_path / "r.zarr", progress=False)
+
+
 def test_dask_equals_serial(tmp_path):
     scene = tiny_scene(tmp_path, outputs=["energies", "segment_energy", "delta_theta"], realisations=3)
-    run_scene(scene, tmp_path / "serial.zarr", progress=False)
-    s = run_scene(scene, tmp_path / "dask.zarr", workers=2, progress=False)
+    run_scene(scene, tmp_path / "serial.zarr", progress=False, hooks={"probe": _probe_hook})
+    s = run_scene(scene, tmp_path / "dask.zarr", workers=2, progress=False, hooks={"probe": _probe_hook})
     assert s.done == 6 and "LocalCluster" in s.workers
     assert_same_results(tmp_path / "serial.zarr", tmp_path / "dask.zarr", rtol=1e-12)
+    ha, hb = open_store(tmp_path / "serial.zarr").hook_results("probe"), open_store(tmp_path / "dask.zarr").hook_results("probe")
+    assert ha.keys() == hb.keys() and len(ha) == 6  # hooks ran in the workers; their results were stored there
+    for key in ha:
+        for name in ha[key]:
+            np.testing.assert_allclose(ha[key][name], hb[key][name], rtol=1e-12, err_msg=name)
     a, b = open_store(tmp_path / "serial.zarr"), open_store(tmp_path / "dask.zarr")
     np.testing.assert_allclose(a.point_fields(2, 1)["segment_energy"], b.point_fields(2, 1)["segment_energy"], rtol=1e-12)
     caches = os.path.join(os.environ["WARP_CACHE_PATH"], "workers")

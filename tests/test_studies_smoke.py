@@ -1,4 +1,4 @@
-"""Smoke test of the seed-paper studies: one study end to end at --scale tiny (seconds)."""
+"""Smoke test of the seed-paper studies: fig5 end to end at --scale tiny, resumed; fig1 (solve hooks) with overrides."""
 
 from __future__ import annotations
 
@@ -24,13 +24,16 @@ def _finite(x) -> bool:
     return x is None or isinstance(x, str) or math.isfinite(x)
 
 
-def test_fig5_angle_tiny_end_to_end(tmp_path):
+def _study(script, *args, timeout=120):
     env = dict(os.environ, MPLBACKEND="Agg", WARPFIBRE_STORE_SYNC="0")
-    proc = subprocess.run(
-        [sys.executable, str(STUDIES / "fig5_angle.py"), "--scale", "tiny", "--out", str(tmp_path), "--quiet"],
-        cwd=ROOT, env=env, capture_output=True, text=True, timeout=120,
-    )
+    proc = subprocess.run([sys.executable, str(STUDIES / script), *map(str, args)], cwd=ROOT, env=env,
+                          capture_output=True, text=True, timeout=timeout)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    return proc
+
+
+def test_fig5_angle_tiny_end_to_end(tmp_path):
+    proc = _study("fig5_angle.py", "--scale", "tiny", "--out", tmp_path, "--quiet")
     assert "dH/H0 vs theta_i" in proc.stdout  # the printed table
     for name in ("fig5_angle.png", "fig5_angle.pdf"):
         assert (tmp_path / name).stat().st_size > 1000
@@ -45,10 +48,31 @@ def test_fig5_angle_tiny_end_to_end(tmp_path):
     an = xr.open_zarr(tmp_path / "fig5_angle.zarr", group="analysis/fig5")
     assert np.all(np.isfinite(an["dH_over_H0_mean"].values))
     summary = json.loads((tmp_path / "fig5_angle_summary.json").read_text())
+    s0 = summary["voronoi"]["dH_H0_pi4"]
     for kind in ("voronoi", "mikado"):
         s = summary[kind]
         assert _finite(s["dH_H0_pi4"]) and s["dH_H0_pi4"] > 0
         assert _finite(s["A_sin2"]) and _finite(s["beta"])
+    # re-running into the same folder resumes: nothing is solved again, the same numbers come out
+    again = _study("fig5_angle.py", "--scale", "tiny", "--out", tmp_path)
+    assert "0 point solves" in again.stdout and "20 already finished" in again.stdout
+    assert json.loads((tmp_path / "fig5_angle_summary.json").read_text())["voronoi"]["dH_H0_pi4"] == s0
+
+
+def test_fig1_maps_from_solve_hooks_with_overrides(tmp_path):
+    _study("fig1_energy_maps.py", "--scale", "small", "--realisations", "1", "--out", tmp_path, "--quiet")
+    from warpfibre.store import open_store
+
+    st = open_store(tmp_path / "fig1_energy_maps.zarr")
+    assert st.attrs["scene_overrides"] == {"ensemble.realisations": 1} and st.scene.n_realisations == 1
+    assert (st.status() == 1).all() and set(st.hook_results("energy_maps")) == {(0, 0), (0, 1)}
+    assert not st.point_fields(0, 0).get("segment_energy")  # maps reduced in memory, no per-segment field stored
+    assert st.analyses() == {"maps": True}
+    maps = st.analysis("maps")
+    tot = maps["voronoi_total_total"].values
+    assert 0.5 < tot.sum() <= 1.0 + 1e-9 and maps["voronoi_total_counts"].values.sum() > 1000
+    s = json.loads((tmp_path / "fig1_energy_maps_summary.json").read_text())
+    assert s["voronoi"]["total_tips"][0] > 1.0 > s["voronoi"]["total_body"][0]
 
 
 def test_every_study_has_small_and_paper_scenes():

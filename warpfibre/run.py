@@ -10,6 +10,31 @@ solved once per distinct base configuration and shared by every composite
     from warpfibre.run import run_scene
     summary = run_scene("examples/voronoi.toml", "RESULTS.zarr", workers=2)
 
+Solve hooks let a study reduce each solve in memory without storing
+per-segment fields (energy maps, nonaffine maps, <dθ²(r)> curves):
+
+    def maps(solve):                       # a module-level function (picklable)
+        net, e = solve.network, solve.result.segment_energy
+        return {"hist": my_histogram(net, e)}           # small numeric arrays
+    run_scene(scene, "RESULTS.zarr", hooks={"maps": maps})
+    store = open_store("RESULTS.zarr")
+    store.hook_results("maps")             # {(realisation, point): {"hist": ...}}
+
+A hook receives a :class:`Solve` (realisation, point, seed, the point's
+config, the composite :class:`~warpfibre.solve.shear.ShearResult` and its
+paired base result, both with segment energies and displacements, and the
+scalars stored for the point). What it returns (``None`` or ``{name:
+numeric array}``) is written with the point, before the point's status marks
+it complete, so it is resumable like any result: a re-run skips points that
+hold every hook's results and re-solves finished points that lack one. Hooks
+run where the solve runs: in this process for serial runs, in the dask
+workers otherwise (the hook is pickled; side effects such as appending to a
+list stay in the worker, so reduce through the return value). A hook that
+raises stops the run (the point stays pending). Study-derived results go to
+``analysis/<name>`` with :meth:`ResultStore.write_analysis`; scene overrides
+(device, realisations, solver options) with :meth:`Scene.with_overrides` or
+``run_scene(..., overrides={...})``.
+
 Parallel runs use a ``dask.distributed`` LocalCluster of processes
 (``workers=N``), one worker per GPU (``workers="gpu"``) or an existing
 cluster (``scheduler="tcp://..."``). Workers write disjoint, preallocated
@@ -35,7 +60,7 @@ from .errors import InputError
 from .scene.scene import Scene, delta_theta_edges, inclusion_angle, inclusion_length, load_scene
 from .store.layout import ResultStore
 
-__all__ = ["RunSummary", "run_scene", "solve_realisation", "realisation_network", "point_result"]
+__all__ = ["RunSummary", "Solve", "run_scene", "solve_realisation", "realisation_network", "point_result"]
 
 DEVICE_ENV = "WARPFIBRE_DEVICE"  # set per worker by ``workers="gpu"``
 
@@ -48,6 +73,36 @@ class _RealisationCache:
     seed: int
     networks: dict = field(default_factory=dict)
     bases: dict = field(default_factory=dict)
+    full: bool = False  # hooks: keep segment energies and displacements of every solve (base included)
+
+
+@dataclass
+class Solve:
+    """One finished solve, as a hook sees it (in memory, in the process that solved it).
+
+    result: the composite's ShearResult (the network itself without inclusion),
+    with ``segment_energy`` and ``displacement``; base: the paired base
+    network's ShearResult (same realisation and materials; ``None`` without
+    inclusion); config: ``scene.point_config(point)``; scalars: the root
+    values stored for this point (l_c, kappa, L_i, H0, dH_over_H0, ...).
+    """
+
+    realisation: int
+    point: int
+    seed: int
+    config: dict
+    result: object
+    base: object | None
+    scalars: dict
+
+    @property
+    def network(self):
+        """The solved composite network (walls cut, floating clusters pruned)."""
+        return self.result.model.network
+
+    @property
+    def base_network(self):
+        return None if self.base is None else self.base.model.network
 
 
 def _generate(resolved: dict, seed: int):
@@ -138,6 +193,11 @@ def point_result(scene: Scene, point: int, cache: _RealisationCache):
 
     Raises whatever the geometry / model / solver raise (the caller records it).
     """
+    return _point(scene, point, cache)[:4]
+
+
+def _point(scene: Scene, point: int, cache: _RealisationCache):
+    """:func:`point_result` plus the paired base result (None without inclusion)."""
     t0 = time.perf_counter()
     cfg = scene.point_config(point)
     outputs = scene.outputs
@@ -162,7 +222,8 @@ def point_result(scene: Scene, point: int, cache: _RealisationCache):
         if bkey not in cache.bases:
             tb = time.perf_counter()
             try:
-                cache.bases[bkey] = (_solve(base_net, mu, kappa, cfg, ()), time.perf_counter() - tb)
+                base_out = ("segment_energy", "displacement") if cache.full else ()
+                cache.bases[bkey] = (_solve(base_net, mu, kappa, cfg, base_out), time.perf_counter() - tb)
             except Exception as e:
                 cache.bases[bkey] = e
         entry = cache.bases[bkey]
@@ -180,7 +241,8 @@ def point_result(scene: Scene, point: int, cache: _RealisationCache):
             scalars["energy_H0"] = np.array([e0.total, e0.stretch, e0.bend, e0.shear])
     else:
         net = base_net
-    res = _solve(net, mu, kappa, cfg, _solver_outputs(outputs))
+    need = ("segment_energy", "displacement") if cache.full else _solver_outputs(outputs)
+    res = _solve(net, mu, kappa, cfg, need)
     solved = res.network
     e = res.energy
     scalars.update(
@@ -225,7 +287,7 @@ def point_result(scene: Scene, point: int, cache: _RealisationCache):
         scalars["delta_theta_counts"] = dt.counts.astype(np.int64)
     geometry = solved if "geometry" in outputs else None
     scalars["seconds"] = time.perf_counter() - t0
-    return scalars, fields, geometry, res
+    return scalars, fields, geometry, res, base
 
 
 def _reason(exc: BaseException) -> str:
@@ -233,23 +295,42 @@ def _reason(exc: BaseException) -> str:
     return msg if len(msg) < 1500 else msg[:1500] + " ..."
 
 
-def solve_realisation(scene: Scene, store: ResultStore | str | Path, realisation: int, points=None) -> dict:
+def _check_hooks(hooks) -> dict:
+    if hooks is None:
+        return {}
+    if callable(hooks):
+        raise InputError("hooks: give a mapping {name: callable}, e.g. hooks={'maps': my_hook} (the name is where "
+                         "its results are stored)")
+    out = {}
+    for name, fn in dict(hooks).items():
+        if not isinstance(name, str) or not name or not all(c.isalnum() or c in "_-" for c in name):
+            raise InputError(f"hooks: name {name!r} must be a non-empty string of letters, digits, '_' or '-'")
+        if not callable(fn):
+            raise InputError(f"hooks[{name!r}] = {fn!r}: must be callable (it receives a warpfibre.run.Solve)")
+        out[name] = fn
+    return out
+
+
+def solve_realisation(scene: Scene, store: ResultStore | str | Path, realisation: int, points=None,
+                      hooks=None) -> dict:
     """Solve and write the given (default: pending) points of one realisation.
 
     A failing point is written as failed with its reason and the others go on.
+    hooks: ``{name: callable(Solve) -> None | {array: values}}`` (module docstring).
     Returns ``{"realisation", "ok", "failed", "seconds", "reasons"}``.
     """
     t0 = time.perf_counter()
     scene = load_scene(scene)
+    hooks = _check_hooks(hooks)
     if not isinstance(store, ResultStore):
         store = ResultStore(Path(store), mode="r+")
     if points is None:
-        points = store.pending().get(int(realisation), [])
-    cache = _RealisationCache(seed=scene.seed(realisation))
+        points = store.pending(hooks).get(int(realisation), [])
+    cache = _RealisationCache(seed=scene.seed(realisation), full=bool(hooks))
     ok, failed, reasons = 0, 0, {}
     for i in points:
         try:
-            scalars, fields, geometry, _ = point_result(scene, i, cache)
+            scalars, fields, geometry, res, base = _point(scene, i, cache)
         except Exception as exc:  # noqa: BLE001 - recorded in the store, the run goes on
             if os.environ.get("WARPFIBRE_DEBUG"):
                 traceback.print_exc()
@@ -257,7 +338,14 @@ def solve_realisation(scene: Scene, store: ResultStore | str | Path, realisation
             store.write_failure(realisation, i, reasons[int(i)])
             failed += 1
             continue
-        store.write_point(realisation, i, scalars, fields, geometry)
+        outs = {}
+        if hooks:  # a hook that raises is a bug in the study: stop, leaving the point pending
+            solve = Solve(int(realisation), int(i), cache.seed, scene.point_config(i), res, base, dict(scalars))
+            outs = {name: fn(solve) for name, fn in hooks.items()}
+            for name, o in outs.items():
+                if o is not None and not isinstance(o, dict):
+                    raise InputError(f"hook {name!r} returned {type(o).__name__}; return None or a dict of arrays")
+        store.write_point(realisation, i, scalars, fields, geometry, hooks=outs)
         ok += 1
     return {"realisation": int(realisation), "ok": ok, "failed": failed, "seconds": time.perf_counter() - t0,
             "reasons": reasons}
@@ -405,6 +493,8 @@ def run_scene(
     workers: int | str | None = None,
     scheduler: str | None = None,
     progress: bool = True,
+    hooks=None,
+    overrides: dict | None = None,
 ) -> RunSummary:
     """Run every pending (point, realisation) of ``scene`` into the store ``out``.
 
@@ -415,13 +505,23 @@ def run_scene(
     ``overwrite`` (it is never silently discarded). workers: ``None``/``1``
     serial, ``N`` a LocalCluster of N processes, ``"gpu"`` one worker per
     CUDA device; scheduler: address of an existing dask scheduler.
+    hooks: ``{name: callable(Solve)}`` run after every solve, their returned
+    arrays stored with the point (module docstring; read with
+    ``open_store(out).hook_results(name)``); they run in the dask workers
+    for parallel runs. overrides: dotted-path scene overrides
+    (``{"solver.device": "cuda", "ensemble.realisations": 20}``) applied
+    with :meth:`Scene.with_overrides`; the overridden scene is what the store
+    records (and its fingerprint is what resume compares).
     """
     scene = load_scene(scene)
+    if overrides:
+        scene = scene.with_overrides(overrides)
+    hooks = _check_hooks(hooks)
     out = Path(out)
     if not resume and not overwrite and out.exists():
         raise InputError(f"--out {str(out)!r}: exists; pass --resume to continue it or --overwrite to replace it")
     store = ResultStore.prepare(out, scene, overwrite=overwrite)
-    todo = store.pending()
+    todo = store.pending(hooks)
     P, R = scene.n_points, scene.n_realisations
     summary = RunSummary(store=out, n_points=P, n_realisations=R)
     summary.skipped = P * R - sum(len(v) for v in todo.values())
@@ -458,9 +558,9 @@ def run_scene(
         if todo and scheduler is None and (workers is None or workers == 1):
             summary.workers = "serial"
             for k, pts in todo.items():
-                account(solve_realisation(scene, store, k, pts))
+                account(solve_realisation(scene, store, k, pts, hooks))
         elif todo:
-            summary.workers = _run_dask(scene, store, todo, workers, scheduler, gpus, account)
+            summary.workers = _run_dask(scene, store, todo, workers, scheduler, gpus, account, hooks)
     finally:
         bar.close()
         summary.seconds = time.perf_counter() - t0
@@ -469,12 +569,13 @@ def run_scene(
             "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
             "workers": summary.workers, "device": summary.device, "ok": summary.done, "failed": summary.failed,
             "skipped": summary.skipped, "seconds": summary.seconds, "argv": sys.argv,
+            "hooks": {n: getattr(f, "__qualname__", repr(f)) for n, f in hooks.items()},
         })
         store.consolidate()
     return summary
 
 
-def _run_dask(scene, store, todo, workers, scheduler, gpus, account) -> str:
+def _run_dask(scene, store, todo, workers, scheduler, gpus, account, hooks=None) -> str:
     from dask.distributed import Client, LocalCluster, as_completed
 
     cluster = None
@@ -491,7 +592,8 @@ def _run_dask(scene, store, todo, workers, scheduler, gpus, account) -> str:
         root = _cache_root()
         cache_dir = root / "workers" if root else Path.home() / ".cache" / "warpfibre" / "warp-workers"
         client.register_plugin(__getattr__("WorkerSetup")(str(cache_dir), str(root) if root else None, gpus))
-        futures = [client.submit(solve_realisation, scene, str(store.path), k, pts, key=f"realisation-{k}", pure=False)
+        futures = [client.submit(solve_realisation, scene, str(store.path), k, pts, hooks or None,
+                                 key=f"realisation-{k}", pure=False)
                    for k, pts in todo.items()]
         for fut in as_completed(futures):
             account(fut.result())

@@ -10,6 +10,7 @@ import xarray as xr
 import zarr
 
 from tests.run_helpers import tiny_scene
+from warpfibre.errors import InputError
 from warpfibre.run import run_scene
 from warpfibre.scene import load_scene
 from warpfibre.store import FAILED, OK, PENDING, DurableStore, ResultStore, StoreMismatch, open_store, remove_partial_files
@@ -94,3 +95,51 @@ def test_ragged_layout_and_geometry(tmp_path):
     assert json.loads((tmp_path / "r.zarr" / "realisations" / "r00000" / "p0000" / "segment_energy" / "zarr.json")
                       .read_text())["dimension_names"] == ["segment", "energy_mode"]
     assert g.attrs["width"] == net.width
+
+
+def test_write_analysis_is_atomic_dated_and_respected_by_resume(tmp_path, monkeypatch):
+    path = tiny_scene(tmp_path, realisations=2)
+    out = tmp_path / "r.zarr"
+    run_scene(path, out, progress=False)
+    st = open_store(out, mode="r+")
+    ds = st.write_analysis("curve", {"y": (("point",), np.array([1.0, 2.0])), "m": (("x", "y"), np.eye(2))},
+                           {"fit": {"A": 0.5, "ci": np.array([0.1, 0.9])}, "nan": float("nan")})
+    assert ds.attrs["n_ok"] == 4 and st.analyses() == {"curve": True} and st.analysis_current("curve")
+    a = xr.open_zarr(out, group="analysis/curve")  # consolidated metadata sees it
+    np.testing.assert_array_equal(a["y"].values, [1.0, 2.0])
+    assert a.attrs["fit"] == {"A": 0.5, "ci": [0.1, 0.9]} and a.attrs["nan"] is None
+    assert st.analysis("curve")["m"].dims == ("x", "y")
+    assert "curve" not in xr.open_zarr(out)  # the root dataset is unchanged
+    # replacing: a write that dies half-way leaves the old group intact (and a temporary, cleaned on reopen)
+    import xarray
+
+    real = xarray.Dataset.to_zarr
+
+    def dies(self, *a, **k):
+        real(self, *a, **k)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(xarray.Dataset, "to_zarr", dies)
+    with pytest.raises(KeyboardInterrupt):
+        st.write_analysis("curve", {"y": (("point",), np.array([9.0, 9.0]))})
+    monkeypatch.setattr(xarray.Dataset, "to_zarr", real)
+    np.testing.assert_array_equal(open_store(out).analysis("curve")["y"].values, [1.0, 2.0])
+    assert any(p.name.startswith("_tmp_") for p in (out / "analysis").iterdir())
+    assert list(open_store(out).analyses()) == ["curve"]
+    st.write_analysis("curve", {"y": (("point",), np.array([3.0, 4.0]))})
+    np.testing.assert_array_equal(open_store(out).analysis("curve")["y"].values, [3.0, 4.0])
+    with pytest.raises(InputError):
+        st.write_analysis("a/b", {})
+    with pytest.raises(KeyError, match="no analysis"):
+        st.analysis("missing")
+    # resume: temporaries removed, analyses kept; finishing more points makes them stale
+    ResultStore.prepare(out, load_scene(path))
+    assert not any(p.name.startswith("_tmp_") for p in (out / "analysis").iterdir())
+    st = open_store(out, mode="r+")
+    st.array("status")[0, 0] = PENDING
+    assert st.analyses() == {"curve": False}
+    run_scene(path, out, progress=False)
+    assert open_store(out).analyses() == {"curve": False}  # written before the last point was (re)done
+    # overwrite: the whole store, analyses included, is replaced
+    run_scene(path, out, progress=False, overwrite=True, resume=False)
+    assert open_store(out).analyses() == {}

@@ -17,7 +17,9 @@ from .scene import (
     inclusion_length,
     load_scene,
     nominal_lc,
+    override_scene,
     resolve_network,
+    to_toml,
 )
 
 __all__ = [
@@ -34,6 +36,8 @@ __all__ = [
     "inclusion_length",
     "load_scene",
     "nominal_lc",
+    "override_scene",
     "resolve_network",
     "scalar_paths",
+    "to_toml",
 ]

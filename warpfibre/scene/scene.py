@@ -11,6 +11,7 @@ the key path and the offending value (:class:`SceneError`).
 from __future__ import annotations
 
 import copy
+import dataclasses
 import difflib
 import hashlib
 import itertools
@@ -36,6 +37,8 @@ __all__ = [
     "default_scene_text",
     "resolve_network",
     "nominal_lc",
+    "override_scene",
+    "to_toml",
 ]
 
 
@@ -243,6 +246,7 @@ class Scene:
     text: str | None = None
     base_dir: Path | None = field(default=None, repr=False)
     networks: list[dict] = field(default_factory=list, repr=False)
+    overrides: dict = field(default_factory=dict)
 
     # ---------------------------------------------------------------- views
     @property
@@ -278,6 +282,10 @@ class Scene:
         cfg = _apply(self.data, self.points[i])
         cfg["network_resolved"] = self.networks[i]
         return cfg
+
+    def with_overrides(self, overrides: dict | None = None, **kw) -> "Scene":
+        """This scene with dotted-path overrides applied (see :func:`override_scene`)."""
+        return override_scene(self, dict(overrides or {}, **kw))
 
     def point_label(self, i: int) -> str:
         return ", ".join(f"{k}={_short(v)}" for k, v in self.points[i].items()) or "(no sweep)"
@@ -381,6 +389,95 @@ def load_scene(scene, source: str | None = None, base_dir: Path | None = None) -
     if problems:
         raise SceneError(problems, source=source)
     return Scene(data=data, axes=axes, points=points, source=source, text=text, base_dir=base_dir, networks=networks)
+
+
+def override_scene(scene, overrides: dict) -> Scene:
+    """A new, re-validated :class:`Scene`: ``scene`` with ``overrides`` applied.
+
+    overrides: ``{"solver.device": "cuda", "ensemble.realisations": 20,
+    "solver.options": {"preconditioner": "schwarz"}}`` (dotted key paths; a
+    value ``None`` removes the key). The result's ``text`` is TOML of the
+    overridden document (so ``scene_toml`` in a store parses back to the scene
+    that ran), headed by a comment naming the original source and the
+    overrides; ``source`` is kept, ``overrides`` accumulates what was changed,
+    and ``fingerprint`` is that of the overridden scene. Overriding a swept
+    parameter is refused (the sweep would replace it at every point).
+    """
+    scene = load_scene(scene)
+    if not overrides:
+        return scene
+    problems = []
+    swept = set(scene.sweep_paths)
+    for path in overrides:
+        if not isinstance(path, str) or not path or path.startswith("sweep"):
+            problems.append(f"override {path!r}: must be a dotted key path outside [sweep]")
+        elif path in swept:
+            problems.append(f"override {path!r}: is swept by this scene (the sweep sets it at every point)")
+    if problems:
+        raise SceneError(problems, source=scene.source)
+    raw = tomllib.loads(scene.text) if scene.text else scene.as_dict()
+    raw = copy.deepcopy(raw)
+    for path, v in overrides.items():
+        *head, last = path.split(".")
+        d = raw
+        for h in head:
+            if not isinstance(d.get(h), dict):
+                d[h] = {}
+            d = d[h]
+        if v is None:
+            d.pop(last, None)
+        else:
+            d[last] = copy.deepcopy(v)
+    merged = {**scene.overrides, **overrides}
+    head = [f"# {scene.source or 'scene'} with overrides:"]
+    head += [f"#   {k} = {_toml_value(v) if v is not None else '(removed)'}" for k, v in merged.items()]
+    text = "\n".join(head) + "\n" + to_toml(raw)
+    new = load_scene(text, source=scene.source, base_dir=scene.base_dir)
+    return dataclasses.replace(new, overrides=merged)
+
+
+def _toml_key(k: str) -> str:
+    return k if k and all(c.isalnum() or c in "_-" for c in k) else json.dumps(k)
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    if isinstance(v, (float, np.floating)):
+        v = float(v)
+        if math.isnan(v):
+            return "nan"
+        if math.isinf(v):
+            return "inf" if v > 0 else "-inf"
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{" + ", ".join(f"{_toml_key(k)} = {_toml_value(x)}" for k, x in v.items()) + "}"
+    raise InputError(f"cannot write {v!r} ({type(v).__name__}) as TOML")
+
+
+def to_toml(doc: dict) -> str:
+    """TOML text of a scene document (nested tables; dicts inside lists as inline tables)."""
+    lines: list[str] = []
+
+    def table(d: dict, prefix: list[str]):
+        scal = {k: v for k, v in d.items() if not isinstance(v, dict)}
+        subs = {k: v for k, v in d.items() if isinstance(v, dict)}
+        if prefix and (scal or not subs):
+            lines.append(f"\n[{'.'.join(_toml_key(p) for p in prefix)}]")
+        for k, v in scal.items():
+            if v is not None:
+                lines.append(f"{_toml_key(k)} = {_toml_value(v)}")
+        for k, v in subs.items():
+            table(v, prefix + [k])
+
+    table(doc, [])
+    return "\n".join(lines).lstrip("\n") + "\n"
 
 
 def _validate_table(path: str, table, schema: dict, problems: list) -> dict:

@@ -19,7 +19,10 @@ to disk, so ``status == 1`` means the point's data is complete and durable.
 from __future__ import annotations
 
 import datetime as _dt
+import hashlib
 import json
+import os
+import uuid
 import platform
 import shutil
 import subprocess
@@ -54,6 +57,9 @@ FAMILIES = ("all", "base", "inclusion")
 MODES = ("total", "stretch", "bend", "shear")
 STORE_FORMAT = 1
 REALISATIONS_GROUP = "realisations"
+ANALYSIS_GROUP = "analysis"
+HOOKS_GROUP = "hooks"
+_TMP_PREFIX = "_tmp_"
 
 
 class StoreMismatch(InputError):
@@ -173,8 +179,10 @@ def _jsonable(x):
         return {str(k): _jsonable(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
         return [_jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _jsonable(x.tolist())
     if isinstance(x, np.generic):
-        return x.item()
+        return _jsonable(x.item())
     if isinstance(x, Path):
         return str(x)
     if isinstance(x, float) and not np.isfinite(x):
@@ -225,6 +233,7 @@ class ResultStore:
                 st = cls(path, mode="r+")
                 if st.attrs.get("layout_complete"):
                     remove_partial_files(path)
+                    _remove_tmp_analyses(path)
                     return st
             elif not overwrite:
                 if fp is None and path.is_dir() and not any(path.iterdir()):
@@ -303,6 +312,7 @@ class ResultStore:
             "scene_toml": scene.text,
             "scene_source": scene.source,
             "scene_dir": str(scene.base_dir) if scene.base_dir else None,
+            "scene_overrides": dict(getattr(scene, "overrides", {}) or {}),
             "point_labels": [scene.point_label(i) for i in range(P)],
             "sweep_paths": paths,
             "outputs": list(scene.outputs),
@@ -339,26 +349,55 @@ class ResultStore:
         r = self.array("reason")[...]
         return np.array(np.asarray(r).tolist(), dtype=object).reshape(self.shape)
 
-    def pending(self) -> dict[int, list[int]]:
-        """{realisation: [pending points]} for every realisation with work left."""
+    def pending(self, hooks=()) -> dict[int, list[int]]:
+        """{realisation: [pending points]} for every realisation with work left.
+
+        hooks: names of solve hooks the run uses (:func:`warpfibre.run.run_scene`);
+        a finished (ok) point that lacks the results of one of them is pending too.
+        """
         s = self.status()
-        return {int(k): [int(i) for i in np.flatnonzero(s[:, k] == PENDING)] for k in range(s.shape[1]) if np.any(s[:, k] == PENDING)}
+        todo = s == PENDING
+        for name in hooks:
+            for i, k in zip(*np.nonzero(s == OK)):
+                if not todo[i, k] and not self.has_hook_result(name, int(k), int(i)):
+                    todo[i, k] = True
+        return {int(k): [int(i) for i in np.flatnonzero(todo[:, k])] for k in range(s.shape[1]) if np.any(todo[:, k])}
+
+    def status_digest(self) -> str:
+        """sha256 of the status array: changes whenever a point is finished (used to date analyses)."""
+        return hashlib.sha256(np.ascontiguousarray(self.status()).tobytes()).hexdigest()
 
     # ------------------------------------------------------------ writing
     def point_group_path(self, realisation: int, point: int) -> str:
         return f"{REALISATIONS_GROUP}/r{realisation:05d}/p{point:04d}"
 
     def write_point(self, realisation: int, point: int, scalars: dict, fields: dict | None = None,
-                    geometry=None) -> None:
-        """Write one point's results; its status chunk (ok) is written last, after a disk flush."""
+                    geometry=None, hooks: dict | None = None) -> None:
+        """Write one point's results; its status chunk (ok) is written last, after a disk flush.
+
+        hooks: ``{hook name: {array name: array-like} or None}``, what the
+        run's solve hooks returned; stored in the point's group under
+        ``hooks/<name>/`` (read back with :meth:`hook_results`).
+        """
         k, i = int(realisation), int(point)
-        if fields or geometry is not None:
+        hooks = hooks or {}
+        if fields or geometry is not None or hooks:
             g = self.group.require_group(f"{REALISATIONS_GROUP}/r{k:05d}")
             pg = g.create_group(f"p{i:04d}", overwrite=True)
             for name, arr in (fields or {}).items():
                 _write_ragged(pg, name, arr)
             if geometry is not None:
                 _write_geometry(pg, geometry)
+            for name, out in hooks.items():
+                hg = pg.require_group(HOOKS_GROUP).create_group(name, overwrite=True)
+                for key, arr in (out or {}).items():
+                    a = np.asarray(arr)
+                    if a.dtype.kind not in "biuf":
+                        raise InputError(f"hook {name!r}: {key!r} must be numeric (bool, int or float), got {a.dtype}")
+                    _write_ragged(hg, key, a.reshape(-1) if a.ndim == 0 else a,
+                                  [f"{key}_dim{d}" for d in range(max(a.ndim, 1))])
+                    if a.ndim == 0:  # zarr has no 0-d arrays here: stored as (1,), read back as 0-d
+                        hg[key].attrs["scalar"] = True
         for name, value in scalars.items():
             if value is None:
                 continue
@@ -372,6 +411,100 @@ class ResultStore:
         self.array("reason")[i, k] = str(reason)[:2000] or "failed"
         DurableStore.sync()
         self.array("status")[i, k] = FAILED
+
+    # ------------------------------------------------------ derived data
+    def has_hook_result(self, name: str, realisation: int, point: int) -> bool:
+        """Whether (realisation, point) holds the results of solve hook ``name``."""
+        p = self.path / self.point_group_path(int(realisation), int(point)) / HOOKS_GROUP / name / "zarr.json"
+        return p.is_file()
+
+    def hook_results(self, name: str, points=None) -> dict[tuple[int, int], dict[str, np.ndarray]]:
+        """{(realisation, point): {array: value}} stored by solve hook ``name`` for every finished point.
+
+        points: restrict to these sweep points. Scalars come back as 0-d arrays.
+        """
+        s = self.status()
+        sel = set(range(s.shape[0])) if points is None else {int(i) for i in np.atleast_1d(points)}
+        out = {}
+        for i, k in zip(*np.nonzero(s == OK)):
+            if int(i) not in sel:
+                continue
+            try:
+                g = self.group[f"{self.point_group_path(int(k), int(i))}/{HOOKS_GROUP}/{name}"]
+            except KeyError:
+                continue
+            out[int(k), int(i)] = {n: np.asarray(a[...]).reshape(()) if a.attrs.get("scalar") else np.asarray(a[...])
+                                   for n, a in g.arrays()}
+        return dict(sorted(out.items()))
+
+    def write_analysis(self, name: str, data: dict, attrs: dict | None = None):
+        """Write study-derived arrays as the group ``analysis/<name>`` (replacing it), atomically.
+
+        data: ``{array: (dims, values)}`` as for :class:`xarray.Dataset`;
+        attrs: JSON-able attributes. The group is written to a temporary
+        sibling and renamed into place, so a reader (or a killed process) sees
+        the old group or the new one, never a half-written one (stray
+        temporaries are removed when a run reopens the store). Its attributes
+        record ``status_digest``, ``n_runs``, ``n_ok`` and ``written``, so
+        :meth:`analysis_current` tells whether points were finished since
+        (a resumed run that adds work makes earlier analyses stale; an
+        overwrite removes them with the rest of the store). Returns the
+        :class:`xarray.Dataset` written.
+        """
+        import xarray as xr
+
+        if not name or any(c in name for c in "/\\") or name.startswith((".", _TMP_PREFIX)):
+            raise InputError(f"analysis name {name!r}: must be a plain name (no '/', not starting with '.' or {_TMP_PREFIX!r})")
+        ds = xr.Dataset({k: (dims, np.asarray(arr)) for k, (dims, arr) in data.items()})
+        st = self.status()
+        ds.attrs.update(_jsonable(attrs or {}))
+        ds.attrs.update({"status_digest": self.status_digest(), "n_runs": len(self.attrs.get("runs", [])),
+                         "n_ok": int((st == OK).sum()),
+                         "n_failed": int((st == FAILED).sum()), "written": _now()})
+        self.group.require_group(ANALYSIS_GROUP)
+        parent = self.path / ANALYSIS_GROUP
+        tmp_name = f"{_TMP_PREFIX}{name}_{uuid.uuid4().hex[:8]}"
+        ds.to_zarr(self.path, group=f"{ANALYSIS_GROUP}/{tmp_name}", mode="w", consolidated=False, zarr_format=3)
+        DurableStore.sync()
+        target, old = parent / name, None
+        if target.exists():
+            old = parent / f"{_TMP_PREFIX}old_{name}_{uuid.uuid4().hex[:8]}"
+            os.replace(target, old)
+        os.replace(parent / tmp_name, target)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+        self.consolidate()
+        return ds
+
+    def analyses(self) -> dict[str, bool]:
+        """{name: current} of the ``analysis/<name>`` groups.
+
+        current: no point was finished (or re-solved by a recorded run) since the group was written.
+        """
+        parent = self.path / ANALYSIS_GROUP
+        if not parent.is_dir():
+            return {}
+        digest = self.status_digest()
+        runs = self.attrs.get("runs", [])
+        out = {}
+        for d in sorted(parent.iterdir()):
+            if d.is_dir() and not d.name.startswith(_TMP_PREFIX) and (d / "zarr.json").is_file():
+                meta = json.loads((d / "zarr.json").read_text()).get("attributes", {})
+                later = runs[int(meta.get("n_runs", 0)):]
+                worked = any((r.get("ok") or 0) + (r.get("failed") or 0) for r in later)
+                out[d.name] = meta.get("status_digest") == digest and not worked
+        return out
+
+    def analysis_current(self, name: str) -> bool:
+        return bool(self.analyses().get(name, False))
+
+    def analysis(self, name: str):
+        """The group ``analysis/<name>`` as an :class:`xarray.Dataset` (KeyError if absent)."""
+        import xarray as xr
+
+        if name not in self.analyses():
+            raise KeyError(f"{self.path}: no analysis group {name!r} (have: {', '.join(self.analyses()) or 'none'})")
+        return xr.open_zarr(self.path, group=f"{ANALYSIS_GROUP}/{name}", consolidated=False)
 
     def record_run(self, entry: dict) -> None:
         """Append a run record to the root attributes (main process only)."""
@@ -456,6 +589,14 @@ def _write_geometry(group, net) -> None:
             _write_ragged(group, name, getattr(net, name))
     group.attrs.update({"width": float(net.width), "height": float(net.height),
                         "periodic": [bool(p) for p in net.periodic], "kind": str(net.kind)})
+
+
+def _remove_tmp_analyses(path: Path) -> None:
+    parent = Path(path) / ANALYSIS_GROUP
+    if parent.is_dir():
+        for d in parent.iterdir():
+            if d.name.startswith(_TMP_PREFIX):
+                shutil.rmtree(d, ignore_errors=True)
 
 
 def _read_fingerprint(path: Path) -> tuple[str | None, str | None]:
