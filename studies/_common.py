@@ -28,6 +28,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from warpfibre.checks import jsonable as _jsonable
 
 HERE = Path(__file__).resolve().parent
 SCENES = HERE / "scenes"
@@ -145,20 +146,6 @@ def write_analysis(store, group: str, data: dict, attrs: dict | None = None):
     data: name -> (dims, array) as for :class:`xarray.Dataset`.
     """
     return store.write_analysis(group, data, _jsonable(attrs or {}))
-
-
-def _jsonable(x):
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
-    if isinstance(x, np.generic):
-        return x.item()
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
 
 
 def wall_seconds(store) -> float:

@@ -22,7 +22,7 @@ import numpy as np
 
 from ..errors import InputError
 from . import periodic as pbc
-from ._checks import finite_float, positive_float
+from ..checks import finite_float, positive_float
 from .cleanup import prune_dangling
 from .network import INCLUSION, INTERIOR, Network
 

@@ -46,6 +46,7 @@ import numpy as np
 from ..errors import InputError
 from .network import Network
 from .user import network_from_arrays
+from ..checks import jsonable as _jsonable
 
 __all__ = ["save_network", "load_network", "FORMAT_NAME", "FORMAT_VERSION"]
 
@@ -64,24 +65,6 @@ _ARRAYS = {
 }
 
 
-def _jsonable(x):
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
-    if isinstance(x, (np.bool_,)):
-        return bool(x)
-    if isinstance(x, np.integer):
-        return int(x)
-    if isinstance(x, np.floating):
-        return float(x)
-    if x is None or isinstance(x, (bool, int, float, str)):
-        return x
-    raise InputError(f"meta: value {x!r} of type {type(x).__name__} cannot be stored in the JSON header")
-
-
 def save_network(path, net: Network) -> None:
     """Write ``net`` to ``path`` (``.npz`` format documented in this module), atomically."""
     if not isinstance(net, Network):
@@ -96,7 +79,7 @@ def save_network(path, net: Network) -> None:
         "kind": str(net.kind),
         "has_mu": net.mu is not None,
         "has_kappa": net.kappa is not None,
-        "meta": _jsonable(net.meta),
+        "meta": _jsonable(net.meta, strict=True),
     }
     arrays = {
         "header": np.array(json.dumps(header, allow_nan=True)),

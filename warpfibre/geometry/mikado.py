@@ -26,7 +26,7 @@ from scipy.spatial import cKDTree
 
 from ..errors import InputError
 from . import periodic as pbc
-from ._checks import positive_float, positive_int, seed_value
+from ..checks import positive_float, positive_int, seed_value
 from .cleanup import prune_dangling
 from .network import BASE, INTERIOR, Network
 

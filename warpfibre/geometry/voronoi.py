@@ -21,7 +21,7 @@ from scipy.spatial import Voronoi, cKDTree
 
 from ..errors import InputError
 from . import periodic as pbc
-from ._checks import positive_float, positive_int, seed_value
+from ..checks import positive_float, positive_int, seed_value
 from .network import BASE, INTERIOR, Network
 
 __all__ = ["voronoi", "triangular_lattice_seeds"]

@@ -22,20 +22,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..checks import positive_float
 from ..errors import InputError, NetworkCannotBearShear
 from ..geometry.network import INCLUSION, Network
 from .beam import BeamOptions, segment_coefficients
 from .dofs import BOUNDARIES, DofMap, build_dofs
-
-
-def _positive_finite(name: str, value: float) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise InputError(f"{name}={value!r}: must be a positive finite number") from None
-    if not np.isfinite(v) or v <= 0.0:
-        raise InputError(f"{name}={value!r}: must be a positive finite number")
-    return v
 
 
 @dataclass(frozen=True, eq=False)
@@ -134,8 +125,8 @@ def build_model(
     """
     from ..geometry.cleanup import cut_walls, load_path_report, remove_floating_clusters
 
-    mu = _positive_finite("mu", mu)
-    kappa = _positive_finite("kappa", kappa)
+    mu = positive_float("mu", mu)
+    kappa = positive_float("kappa", kappa)
     beam = beam or BeamOptions()
     if boundary not in BOUNDARIES:
         raise InputError(f"boundary={boundary!r}: must be one of {', '.join(BOUNDARIES)}")

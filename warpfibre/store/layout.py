@@ -36,6 +36,7 @@ import zarr
 
 from ..errors import InputError
 from .durable import DurableStore, remove_partial_files
+from ..checks import jsonable as _jsonable
 
 __all__ = [
     "PENDING",
@@ -174,23 +175,6 @@ def provenance() -> dict:
     }
 
 
-def _jsonable(x):
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
-    if isinstance(x, np.generic):
-        return _jsonable(x.item())
-    if isinstance(x, Path):
-        return str(x)
-    if isinstance(x, float) and not np.isfinite(x):
-        return None
-    return x
-
-
-# ------------------------------------------------------------------- store
 @dataclass(eq=False)
 class ResultStore:
     """A results store on disk. Create/open with :meth:`prepare` (run) or :func:`open_store` (read)."""

@@ -1,4 +1,4 @@
-"""Argument checks shared by the geometry generators (messages name field and value)."""
+"""Argument checks and JSON conversion shared across the package (messages name field and value)."""
 
 from __future__ import annotations
 
@@ -6,7 +6,9 @@ import numbers
 
 import numpy as np
 
-from ..errors import InputError
+from pathlib import Path
+
+from .errors import InputError
 
 
 def positive_int(name: str, value, minimum: int = 1) -> int:
@@ -51,3 +53,25 @@ def seed_value(name: str, value):
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (numbers.Integral, np.integer)) or int(value) < 0:
         raise InputError(f"{name}: must be None or a non-negative integer, got {value!r}")
     return int(value)
+
+
+def jsonable(x, strict: bool = False):
+    """A JSON-serialisable copy of x: numpy scalars/arrays to Python, paths to str, NaN/inf to None.
+
+    strict: raise InputError for values of other types (else they pass through).
+    """
+    if isinstance(x, dict):
+        return {str(k): jsonable(v, strict) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [jsonable(v, strict) for v in x]
+    if isinstance(x, np.ndarray):
+        return jsonable(x.tolist(), strict)
+    if isinstance(x, np.generic):
+        return jsonable(x.item(), strict)
+    if isinstance(x, Path):
+        return str(x)
+    if isinstance(x, float) and not np.isfinite(x):
+        return None
+    if strict and not (x is None or isinstance(x, (bool, int, float, str))):
+        raise InputError(f"meta: value {x!r} of type {type(x).__name__} cannot be stored as JSON")
+    return x
