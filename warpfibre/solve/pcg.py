@@ -302,8 +302,9 @@ def solve_pcg(
     """Solve K w = f(γ) by matrix-free PCG; returns (w float64 over free DOFs, info).
 
     rtol: relative energy error, (H(w) − H*) / min(H, |Π|) (see module doc).
-    preconditioner: ``auto`` (= ``schwarz``), ``none``, ``jacobi``,
-    ``block_jacobi``, ``schwarz``, ``amg``; ``precond``: a prebuilt one
+    preconditioner: ``auto`` (= ``schwarz`` on the CPU, ``schwarz_device`` on
+    CUDA), ``none``, ``jacobi``, ``block_jacobi``, ``schwarz``,
+    ``schwarz_device``, ``amg``; ``precond``: a prebuilt one
     (:func:`~warpfibre.solve.preconditioners.build_preconditioner`), reused
     across a sweep; precond_options: passed to the builder.
     maxiter: default max(2000, 2 n). x0: warm start (e.g. the previous γ of a
@@ -335,7 +336,7 @@ def solve_pcg(
         precond = build_preconditioner(op, preconditioner, **precond_options)
     elif precond_options:
         raise InputError(f"preconditioner options {sorted(precond_options)} given with a prebuilt precond")
-    if op.precision == "float32" and precond.kind not in ("schwarz", "amg"):
+    if op.precision == "float32" and precond.kind not in ("schwarz", "schwarz_device", "amg"):
         raise InputError(f"precision='float32' with preconditioner {precond.kind!r}: refused (one-level CG in "
                          f"float32 loses its energy-error estimate on these systems); use 'schwarz' or 'amg'")
     if precond.n != n:

@@ -6,8 +6,10 @@
 
 Kinds: ``none``, ``jacobi`` and ``block_jacobi`` (Warp kernels on the
 operator's device), ``schwarz`` (two-level overlapping additive Schwarz, GDSW
-coarse space; host SciPy) and ``amg`` (pyamg smoothed aggregation; host).
-``auto`` = ``schwarz`` (the only one robust on the hard cases, docs/solver.md).
+coarse space; host SciPy), ``schwarz_device`` (the same two-level Schwarz with
+dense patch and coarse inverses applied by Warp kernels on the device) and
+``amg`` (pyamg smoothed aggregation; host). ``auto`` = ``schwarz`` on the CPU,
+``schwarz_device`` on CUDA (the only ones robust on the hard cases, docs/solver.md).
 """
 
 from __future__ import annotations
@@ -17,8 +19,17 @@ from .amg import AMG
 from .base import HostPreconditioner, Preconditioner, stiffness_matrix
 from .jacobi import BlockJacobi, Jacobi
 from .schwarz import Schwarz
+from .schwarz_device import SchwarzDevice
 
-KINDS = {"none": Preconditioner, "jacobi": Jacobi, "block_jacobi": BlockJacobi, "schwarz": Schwarz, "amg": AMG}
+KINDS = {"none": Preconditioner, "jacobi": Jacobi, "block_jacobi": BlockJacobi, "schwarz": Schwarz,
+         "schwarz_device": SchwarzDevice, "amg": AMG}
+
+
+def auto_kind(device: str | None) -> str:
+    """``schwarz_device`` on CUDA devices, host ``schwarz`` on the CPU (measured faster there: BENCHMARKS.md)."""
+    import warp as wp
+
+    return "schwarz_device" if device is not None and wp.get_device(device).is_cuda else "schwarz"
 
 
 def build_preconditioner(op_or_model, kind: str = "auto", k=None, device: str | None = None, **options) -> Preconditioner:
@@ -40,7 +51,7 @@ def build_preconditioner(op_or_model, kind: str = "auto", k=None, device: str | 
         model, ke = op_or_model, None
         device = device or "cpu"
     if kind == "auto":
-        kind = "schwarz"
+        kind = auto_kind(device)
     if kind not in KINDS:
         raise InputError(f"preconditioner={kind!r}: must be one of auto, {', '.join(KINDS)}")
     if k is None:
@@ -51,7 +62,10 @@ def build_preconditioner(op_or_model, kind: str = "auto", k=None, device: str | 
         if options:
             raise InputError(f"preconditioner {kind!r} takes no options, got {sorted(options)}")
         return KINDS[kind](model, k, device=device)
+    if kind == "schwarz_device":
+        return SchwarzDevice(model, k, device=device, **options)
     return KINDS[kind](model, k, **options)
 
 
-__all__ = ["build_preconditioner", "Preconditioner", "HostPreconditioner", "Jacobi", "BlockJacobi", "Schwarz", "AMG", "KINDS"]
+__all__ = ["build_preconditioner", "Preconditioner", "HostPreconditioner", "Jacobi", "BlockJacobi", "Schwarz", "SchwarzDevice", "AMG",
+           "KINDS", "auto_kind"]

@@ -71,6 +71,8 @@ def _periodic_delta(d: np.ndarray, box: np.ndarray, periodic) -> np.ndarray:
 
 class Schwarz(HostPreconditioner):
     kind = "schwarz"
+    factor_patches = True  # sparse-LU each patch here (SchwarzDevice inverts them densely instead)
+    factor_coarse = True
 
     def __init__(
         self,
@@ -138,7 +140,8 @@ class Schwarz(HostPreconditioner):
                 continue
             pd = np.sort(dofs_of_node[np.flatnonzero(inside)].indices)
             self.patches.append(pd)
-            self.patch_solves.append(_factor(k[pd][:, pd], f"patch {b} of K"))
+            if self.factor_patches:
+                self.patch_solves.append(_factor(k[pd][:, pd], f"patch {b} of K"))
         t_p = time.perf_counter() - t_p
 
         # ---- coarse space
@@ -157,13 +160,16 @@ class Schwarz(HostPreconditioner):
             self.phi = sp.csc_matrix((np.concatenate(v_), (np.concatenate(r_), np.concatenate(c_))), shape=(n, nc))
         elif coarse not in (None, "none", "gdsw", "rbm"):
             raise ValueError(f"coarse={coarse!r}: must be 'gdsw', 'rbm' or None")
+        self.kc = None
         if self.phi is not None:
             kc = (self.phi.T @ k @ self.phi).tocsc()
-            kc = 0.5 * (kc + kc.T)
-            self.coarse_solve = _factor(kc, "coarse matrix")
+            self.kc = 0.5 * (kc + kc.T)
+            if self.factor_coarse:
+                self.coarse_solve = _factor(self.kc, "coarse matrix")
         t_c = time.perf_counter() - t_c
 
         sizes = np.array([p.size for p in self.patches])
+        self.lc, self.overlap, self.setup_times = lc, overlap, {"patches": t_p, "coarse": t_c}
         self.setup_seconds = time.perf_counter() - t0
         self.info = {
             "boxes": f"{nbx} x {nby} (target {target_dofs} DOF/box)",

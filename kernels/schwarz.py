@@ -1,0 +1,140 @@
+"""Warp kernels of the device two-level Schwarz preconditioner (``schwarz_device``).
+
+Patch level, z += Σ_p R_pᵀ S_p B_p S_p R_p r with B_p = (S_p K_pp S_p)⁻¹ the
+dense, exactly symmetric inverse of the diagonally scaled patch matrix
+(S_p = diag(K_pp)^-½), stored column-major per patch in one flat array per
+chunk (float64 or float32). Patch rows are numbered t = 0 … Σ n_p − 1:
+``idx[t]`` is the global DOF, ``s[t]`` the scale, ``row_patch[t]`` the patch,
+``voff[p]`` its first row, ``moff[p]`` the start of B_p (within the chunk).
+
+* :data:`patch_gather`: rp[t] = s[t] r[idx[t]] (float64);
+* :data:`patch_apply`: one thread per patch row i: z[idx] += s_i Σ_j B_p[j, i] rp_j;
+  by symmetry row i of B_p is its column i, so a warp of consecutive rows
+  reads consecutive addresses of B_p (coalesced) and rp_j is broadcast;
+  float64 accumulation whatever B's dtype; the scatter is an atomic add.
+
+Coarse level, z += Φ C Φᵀ r, C = (ΦᵀKΦ)⁻¹ dense float64 (symmetric):
+
+* :data:`csr_rows_lanes`: y[c] += Σ_k v[k] x[col[k]] over row c of a CSR
+  matrix, ``lanes`` threads per row (strided, atomic sum; y zeroed);
+* :data:`dense_symv_split`: y[i] += Σ_{j in chunk l} C[j, i] x[j], the j range
+  split over ``nsplit`` threads per row for parallelism (atomic sum; y zeroed);
+* :data:`csr_add_rows`: z[i] += Σ_k v[k] y[col[k]] (one thread per row).
+
+Identical code on ``cpu`` and ``cuda`` (lanes = nsplit = 1 on the CPU).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import warp as wp
+
+
+@wp.kernel
+def patch_gather(
+    idx: wp.array(dtype=wp.int32),
+    s: wp.array(dtype=wp.float64),
+    r: wp.array(dtype=Any),
+    rp: wp.array(dtype=wp.float64),
+):
+    t = wp.tid()
+    rp[t] = s[t] * wp.float64(r[idx[t]])
+
+
+@wp.kernel
+def patch_apply(
+    row0: wp.int32,
+    idx: wp.array(dtype=wp.int32),
+    s: wp.array(dtype=wp.float64),
+    row_patch: wp.array(dtype=wp.int32),
+    voff: wp.array(dtype=wp.int32),
+    moff: wp.array(dtype=wp.int32),
+    B: wp.array(dtype=Any),
+    rp: wp.array(dtype=wp.float64),
+    z: wp.array(dtype=Any),
+):
+    """Rows row0 … row0 + dim − 1 of the patches whose inverses live in this chunk ``B``."""
+    t = row0 + wp.tid()
+    p = row_patch[t]
+    o = voff[p]
+    n = voff[p + 1] - o
+    i = t - o
+    m = moff[p] + i
+    acc = wp.float64(0.0)
+    for j in range(n):
+        acc += wp.float64(B[m + j * n]) * rp[o + j]
+    wp.atomic_add(z, idx[t], type(z[0])(s[t] * acc))
+
+
+@wp.kernel
+def csr_rows_lanes(
+    ptr: wp.array(dtype=wp.int32),
+    col: wp.array(dtype=wp.int32),
+    val: wp.array(dtype=wp.float64),
+    x: wp.array(dtype=Any),
+    lanes: wp.int32,
+    y: wp.array(dtype=wp.float64),
+):
+    t = wp.tid()
+    c = t / lanes
+    lane = t - c * lanes
+    acc = wp.float64(0.0)
+    for k in range(ptr[c] + lane, ptr[c + 1], lanes):
+        acc += val[k] * wp.float64(x[col[k]])
+    wp.atomic_add(y, c, acc)
+
+
+@wp.kernel
+def dense_symv_split(
+    C: wp.array(dtype=wp.float64),
+    x: wp.array(dtype=wp.float64),
+    n: wp.int32,
+    chunk: wp.int32,
+    y: wp.array(dtype=wp.float64),
+):
+    l, i = wp.tid()
+    j0 = l * chunk
+    j1 = wp.min(j0 + chunk, n)
+    acc = wp.float64(0.0)
+    for j in range(j0, j1):
+        acc += C[j * n + i] * x[j]
+    wp.atomic_add(y, i, acc)
+
+
+@wp.kernel
+def csr_add_rows(
+    ptr: wp.array(dtype=wp.int32),
+    col: wp.array(dtype=wp.int32),
+    val: wp.array(dtype=wp.float64),
+    y: wp.array(dtype=wp.float64),
+    z: wp.array(dtype=Any),
+):
+    i = wp.tid()
+    acc = wp.float64(0.0)
+    for k in range(ptr[i], ptr[i + 1]):
+        acc += val[k] * y[col[k]]
+    z[i] = z[i] + type(z[0])(acc)
+
+
+@wp.kernel
+def cast_copy(src: wp.array(dtype=Any), dst: wp.array(dtype=Any)):
+    i = wp.tid()
+    dst[i] = type(dst[0])(src[i])
+
+
+def _register_overloads() -> None:
+    i1 = wp.array(dtype=wp.int32)
+    d1 = wp.array(dtype=wp.float64)
+    for T in (wp.float32, wp.float64):
+        a1 = wp.array(dtype=T)
+        wp.overload(patch_gather, {"idx": i1, "s": d1, "r": a1, "rp": d1})
+        wp.overload(csr_rows_lanes, {"ptr": i1, "col": i1, "val": d1, "x": a1, "lanes": wp.int32, "y": d1})
+        wp.overload(csr_add_rows, {"ptr": i1, "col": i1, "val": d1, "y": d1, "z": a1})
+        for TB in (wp.float32, wp.float64):
+            wp.overload(cast_copy, {"src": wp.array(dtype=TB), "dst": a1})
+            wp.overload(patch_apply, {"row0": wp.int32, "idx": i1, "s": d1, "row_patch": i1, "voff": i1, "moff": i1,
+                                      "B": wp.array(dtype=TB), "rp": d1, "z": a1})
+
+
+_register_overloads()

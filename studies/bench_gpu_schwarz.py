@@ -1,0 +1,354 @@
+"""Device two-level Schwarz (``schwarz_device``) at paper scale: setup, apply, PCG, vs direct (not a test).
+
+    python studies/bench_gpu_schwarz.py --device cuda:0 --out bench_gpu_schwarz      # H100: both cases
+    python studies/bench_gpu_schwarz.py --device cuda:0 --cases voronoi --out DIR
+    python studies/bench_gpu_schwarz.py --small --device cpu --out DIR               # quick CPU check
+
+Cases (as studies/gpu_probe.py): Voronoi 5·10⁴ seeds, width 1, l_b/l_c = 1e-3,
+inclusion L_i = min(170 l_c, 0.45 W), μ_i/μ = 1e3, κ_i/κ = 1e11; Mikado
+L/l_c = 43.5, W = 8.3 L, l_b/l_c = 1e-4, L_i = 180 l_c, μ_i/μ = 1e3, κ_i/κ = 1e13.
+For each case: the direct solve on this machine's CPU (CHOLMOD if installed,
+else SuperLU; factor + solve timed; the Π referee), then for each variant
+(box DOF target, overlap; float64 and float32 patch inverses, the float32 one
+cast from the same setup) the host setup seconds (split), the patch-inverse
+bytes, the apply time (median of 50, synchronised) against the bandwidth
+floor of its bytes, PCG at rtol 1e-8 (iterations, solve seconds of a warm
+second run; CUDA graphs on when the preconditioner is fully on the device),
+and the Π gap to direct ((Π_pcg − Π_direct)/|Π_direct| and /H). Every variant's
+error is caught and recorded. Writes bench_gpu_schwarz.json / .md to --out
+after every variant.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+import time
+import traceback
+from pathlib import Path
+
+import numpy as np
+
+GAMMA = 1e-5
+# (label, options) of the schwarz_device variants; the memory/bandwidth knob is the patch size
+ALL_VARIANTS = {
+    "box600-ov2": {"target_dofs": 600, "overlap": 2.0},
+    "box1000-ov2": {"target_dofs": 1000, "overlap": 2.0},
+    "box1000-ov3": {"target_dofs": 1000, "overlap": 3.0},
+    "box1300-ov4.5": {"target_dofs": 1300, "overlap": 4.5},  # the issue's recipe (≈ 11 GB float64 at 300k DOF)
+    "box150-ov2": {"target_dofs": 150, "overlap": 2.0},
+    "box300-ov3": {"target_dofs": 300, "overlap": 3.0},
+}
+VARIANTS = [(v, ALL_VARIANTS[v]) for v in ("box1000-ov2", "box600-ov2")]  # default at paper scale (time budget)
+SMALL_VARIANTS = [
+    ("box150-ov2", {"target_dofs": 150, "overlap": 2.0}),
+    ("box300-ov3", {"target_dofs": 300, "overlap": 3.0}),
+]
+
+
+def log(*a):
+    print(*a, flush=True)
+
+
+def cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown CPU"
+
+
+def build_case(name: str, small: bool, seed: int = 1):
+    from warpfibre.geometry import mikado, n_fibres_for, network_stats, voronoi
+    from warpfibre.model import build_model
+
+    t = time.perf_counter()
+    if name == "voronoi":
+        base = voronoi(n_seeds=2_000 if small else 50_000, width=1.0, seed=seed)
+        lc = network_stats(base).l_c
+        lbr, k_ratio, li = 1e-3, 1e11, min(170.0 * lc, 0.45 * base.width)
+    elif name == "mikado":
+        wl = 2.2 if small else 8.3
+        base = mikado(n_fibres_for(43.5, wl), length=1.0, width=wl, seed=seed)
+        lc = network_stats(base).l_c
+        lbr, k_ratio, li = 1e-4, 1e13, min(180.0 * lc, 0.45 * base.width)
+    else:
+        raise SystemExit(f"--cases: unknown case {name!r} (voronoi, mikado)")
+    mu, mu_i = 1.0, 1e3
+    kappa = mu * (lbr * lc) ** 2
+    comp = base.with_inclusion(length=li, angle=np.pi / 4, mu=mu_i, kappa=k_ratio * kappa)
+    model = build_model(comp, mu, kappa)
+    info = dict(case=name, n_dof=model.n_dof, n_segments=model.n_segments, l_c=lc, W_over_lc=base.width / lc,
+                L_i_over_lc=li / lc, kappa_i_over_kappa=k_ratio, mu_i_over_mu=mu_i, lb_over_lc=lbr,
+                build_seconds=time.perf_counter() - t)
+    return model, info
+
+
+def potential(k, f, w) -> float:
+    return float(0.5 * w @ (k @ w) - f @ w)
+
+
+def median_time(fn, repeat, sync):
+    ts = []
+    for _ in range(repeat):
+        sync()
+        t = time.perf_counter()
+        fn()
+        sync()
+        ts.append(time.perf_counter() - t)
+    return float(np.median(ts))
+
+
+def direct_reference(k, f, rec):
+    """CHOLMOD if installed, else SuperLU (symmetric mode); factor and solve timed, best Π of 2 refinements."""
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+
+    from warpfibre.solve.direct import HAVE_CHOLMOD
+
+    t = time.perf_counter()
+    if HAVE_CHOLMOD:
+        from sksparse.cholmod import cholesky
+
+        fac = cholesky(sp.csc_matrix(k))
+        method = "cholmod"
+        solve = fac
+    else:
+        lu = spla.splu(sp.csc_matrix(k), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                       options={"SymmetricMode": True})
+        method = "superlu"
+        solve = lu.solve
+    tf = time.perf_counter() - t
+    t = time.perf_counter()
+    x = solve(f)
+    ts = time.perf_counter() - t
+    best = (x, potential(k, f, x))
+    for _ in range(2):
+        x = x + solve(f - k @ x)
+        p = potential(k, f, x)
+        if p < best[1]:
+            best = (x, p)
+    rec["direct"] = dict(method=method, factor_seconds=tf, solve_seconds=ts, seconds=tf + ts, potential=best[1])
+    return best
+
+
+def run_variant(label, P, op, k, f, pi_d, h_d, dev, sync, rtol, n_apply, maxiter):
+    import warp as wp
+
+    from warpfibre.solve.pcg import solve_pcg
+
+    rec = {"variant": label, "kind": P.kind, "setup_seconds": P.setup_seconds,
+           "setup_split": dict(getattr(P, "setup_times", {})), "info": {k_: str(v) for k_, v in P.info.items()}}
+    rec["patch_precision"] = getattr(P, "patch_precision", "float64 (sparse LU)")
+    rec["patch_bytes"] = getattr(P, "patch_bytes", None)
+    rec["coarse_size"] = getattr(P, "nc", None) or (P.phi.shape[1] if getattr(P, "phi", None) is not None else 0)
+    rec["on_device"] = P.on_device
+    r = op.asarray(np.random.default_rng(0).standard_normal(op.n))
+    z = op.zeros()
+    P.apply(r, z)  # warm (kernel load)
+    sync()
+    rec["apply_seconds"] = median_time(lambda: P.apply(r, z), n_apply, sync)
+    if rec["patch_bytes"] is not None and getattr(P, "phi", None) is not None:
+        # bytes one apply must stream: inverses + index/scale/row maps + Φ, Φᵀ (val+col) + coarse inverse + vectors
+        rows = P.rows
+        phib = 2 * P.phi.nnz * 12
+        cb = 8 * P.nc * P.nc if P.coarse_on_device else 0
+        rec["apply_bytes"] = int(rec["patch_bytes"] + rows * (4 + 8 + 4 + 8 + 8 + 8) + phib + cb + 3 * op.n * 8)
+    graph = wp.get_device(dev).is_cuda and P.on_device
+    rec["graph"] = graph
+    w, info = solve_pcg(op, GAMMA, rtol=rtol, precond=P, maxiter=maxiter, graph=graph)  # cold (compile, capture)
+    sync()
+    rec["solve_seconds_cold"] = info["solve_seconds"]
+    t = time.perf_counter()
+    w, info = solve_pcg(op, GAMMA, rtol=rtol, precond=P, maxiter=maxiter, graph=graph)
+    sync()
+    rec["solve_seconds"] = time.perf_counter() - t
+    rec["iterations"] = info["iterations"]
+    rec["per_iteration_ms"] = 1e3 * rec["solve_seconds"] / max(1, info["iterations"])
+    rec["energy_error_estimate"] = info["energy_error_estimate"]
+    pi = potential(k, f, w)
+    rec["pi_gap_rel_abs_pi"] = (pi - pi_d) / abs(pi_d)
+    rec["pi_gap_rel_H"] = (pi - pi_d) / h_d
+    rec["setup_plus_solve_seconds"] = rec["setup_seconds"] + rec["solve_seconds"]
+    return rec
+
+
+def run_case(name, args, results, write):
+    import warp as wp
+
+    from warpfibre.solve.direct import assemble_load, assemble_stiffness
+    from warpfibre.solve.operator import StiffnessOperator
+    from warpfibre.solve.preconditioners import build_preconditioner
+
+    dev = args.device
+    sync = lambda: wp.synchronize_device(dev)  # noqa: E731
+    model, rec = build_case(name, args.small)
+    results.append(rec)
+    log(f"[{name}] n_dof={rec['n_dof']} built in {rec['build_seconds']:.1f}s")
+    op_cpu = StiffnessOperator(model, device="cpu")
+    ke = op_cpu.element_matrices()
+    k = assemble_stiffness(model, ke).tocsr()
+    f = assemble_load(model, ke, GAMMA)
+    try:
+        w_d, pi_d = direct_reference(k, f, rec)
+    except Exception as e:  # no referee: record, keep timing
+        rec["direct"] = {"error": f"{type(e).__name__}: {str(e)[:300]}"}
+        w_d, pi_d = np.zeros(model.n_dof), float("nan")
+    h_d = float(op_cpu.response(op_cpu.asarray(w_d), GAMMA)[1].sum())
+    rec["H_direct"] = h_d
+    log(f"[{name}] direct {rec['direct']}")
+    op = StiffnessOperator(model, device=dev)
+    big = wp.zeros((4 if args.small else 64) * 1024 * 1024 // 8, dtype=wp.float64, device=dev)
+    big2 = wp.zeros_like(big)
+    t_copy = median_time(lambda: wp.copy(big2, big), 20, sync)
+    rec["copy_bandwidth_GBps"] = 2 * big.size * 8 / t_copy / 1e9
+    x = op.asarray(np.ones(op.n))
+    y = op.zeros()
+    op.matvec(x, y)
+    rec["matvec_seconds"] = median_time(lambda: op.matvec(x, y), 50, sync)
+    del big, big2
+    write()
+    rec["variants"] = []
+    maxiter = args.maxiter
+    variants = SMALL_VARIANTS if args.small else VARIANTS
+    if args.variants:
+        variants = [(v, ALL_VARIANTS[v]) for v in args.variants.split(",")]
+    for label, opts in variants:
+        t_case = time.perf_counter()
+        try:
+            t = time.perf_counter()
+            P = build_preconditioner(op, "schwarz_device", k=k, **opts)
+            sync()
+            log(f"[{name}] {label}: setup {time.perf_counter() - t:.2f}s  {P.info}")
+        except Exception as e:
+            rec["variants"].append({"variant": label, "error": f"{type(e).__name__}: {str(e)[:300]}"})
+            log(f"[{name}] {label}: setup failed: {e}")
+            write()
+            continue
+        for prec in args.precisions.split(","):
+            lab = f"{label}-{prec}"
+            try:
+                Q = P if prec == "float64" else P.with_patch_precision(prec)
+                row = run_variant(lab, Q, op, k, f, pi_d, h_d, dev, sync, args.rtol, args.n_apply, maxiter)
+                if row.get("apply_bytes"):
+                    row["apply_floor_seconds"] = row["apply_bytes"] / (rec["copy_bandwidth_GBps"] * 1e9)
+            except Exception as e:
+                row = {"variant": lab, "error": f"{type(e).__name__}: {str(e)[:300]}",
+                       "traceback": traceback.format_exc()[-800:]}
+            rec["variants"].append(row)
+            log(f"[{name}] {lab}: " + json.dumps({k_: v for k_, v in row.items() if k_ not in ("info", "traceback")},
+                                                   default=str))
+            write()
+            if row.get("error") is None and prec == "float32":
+                del Q
+        del P
+        log(f"[{name}] {label} done in {time.perf_counter() - t_case:.1f}s")
+    if args.host:
+        try:
+            t = time.perf_counter()
+            P = build_preconditioner(op, "schwarz", k=k, **({"target_dofs": 300} if args.small else {}))
+            row = run_variant("host-schwarz", P, op, k, f, pi_d, h_d, dev, sync, args.rtol, max(3, args.n_apply // 10),
+                              maxiter)
+        except Exception as e:
+            row = {"variant": "host-schwarz", "error": f"{type(e).__name__}: {str(e)[:300]}"}
+        rec["variants"].append(row)
+        log(f"[{name}] host-schwarz: " + json.dumps({k_: v for k_, v in row.items() if k_ != "info"}, default=str))
+        write()
+
+
+def fmt(v, spec=".3g"):
+    if v is None:
+        return "-"
+    if isinstance(v, float):
+        return format(v, spec)
+    return str(v)
+
+
+def to_markdown(meta, results) -> str:
+    out = [f"Device: {meta['device_name']} ({meta['device']}); host CPU: {meta['cpu']} ({meta['cpu_count']} cores); "
+           f"rtol {meta['rtol']}; Warp {meta['warp']}", ""]
+    for r in results:
+        d = r.get("direct", {})
+        out.append(f"**{r['case']}**: n_dof {r['n_dof']}, W/l_c {r['W_over_lc']:.0f}, L_i/l_c {r['L_i_over_lc']:.0f}, "
+                   f"κ_i/κ {r['kappa_i_over_kappa']:.0e}; direct ({d.get('method', '?')}, CPU) factor "
+                   f"{fmt(d.get('factor_seconds'))} s + solve {fmt(d.get('solve_seconds'))} s; K·u "
+                   f"{fmt(1e6 * r.get('matvec_seconds', float('nan')))} µs; copy bandwidth "
+                   f"{fmt(r.get('copy_bandwidth_GBps'))} GB/s")
+        out.append("")
+        out.append("| variant | setup s (geom+GDSW / inverses / coarse) | patch MB | n_c | apply ms (floor) | iters | "
+                   "solve s | ms/it | setup+solve s | Π gap /abs(Π) | Π gap /H | error |")
+        out.append("|---|---|---|---|---|---|---|---|---|---|---|---|")
+        for v in r.get("variants", []):
+            if "error" in v:
+                out.append(f"| {v['variant']} | | | | | | | | | | | {v['error'][:120]} |")
+                continue
+            sp_ = v.get("setup_split", {})
+            split = " / ".join(fmt(sp_.get(x)) for x in ("geometry_and_gdsw", "patch_inverses", "coarse_inverse"))
+            floor = v.get("apply_floor_seconds")
+            out.append(
+                f"| {v['variant']} | {fmt(v['setup_seconds'])} ({split}) | "
+                f"{fmt(None if v.get('patch_bytes') is None else v['patch_bytes'] / 1e6, '.0f')} | {v.get('coarse_size')} | "
+                f"{fmt(1e3 * v['apply_seconds'])} ({fmt(None if floor is None else 1e3 * floor)}) | {v['iterations']} | "
+                f"{fmt(v['solve_seconds'])} | {fmt(v['per_iteration_ms'])} | {fmt(v['setup_plus_solve_seconds'])} | "
+                f"{fmt(v['pi_gap_rel_abs_pi'], '.1e')} | {fmt(v['pi_gap_rel_H'], '.1e')} | |")
+        out.append("")
+    return "\n".join(out) + "\n"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--device", default="cuda:0")
+    ap.add_argument("--out", default="out/bench_gpu_schwarz")
+    ap.add_argument("--cases", default="voronoi,mikado")
+    ap.add_argument("--variants", default="", help=f"comma-separated labels of {sorted(ALL_VARIANTS)} (default: {[v for v, _ in VARIANTS]}; "
+                    "--small: box150-ov2,box300-ov3)")
+    ap.add_argument("--precisions", default="float64,float32")
+    ap.add_argument("--rtol", type=float, default=1e-8)
+    ap.add_argument("--n-apply", type=int, default=50)
+    ap.add_argument("--maxiter", type=int, default=3000)
+    ap.add_argument("--host", action=argparse.BooleanOptionalAction, default=True,
+                    help="also time the host-applied 'schwarz' (default boxes) for comparison")
+    ap.add_argument("--small", action="store_true", help="small networks (a quick check of the script, CPU ok)")
+    args = ap.parse_args()
+    import os
+
+    import warp as wp
+
+    from warpfibre.solve.operator import init_warp, resolve_device
+
+    init_warp()
+    args.device = resolve_device(args.device)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    meta = {"device": args.device, "device_name": wp.get_device(args.device).name, "cpu": cpu_model(),
+            "cpu_count": os.cpu_count(), "rtol": args.rtol, "warp": wp.config.version, "argv": sys.argv[1:],
+            "small": args.small}
+    results: list = []
+
+    def write():
+        (out / "bench_gpu_schwarz.json").write_text(json.dumps({"meta": meta, "results": results}, indent=1,
+                                                               default=str))
+        try:
+            (out / "bench_gpu_schwarz.md").write_text(to_markdown(meta, results))
+        except Exception as e:  # a half-filled record must not lose the JSON
+            log(f"markdown failed: {e}")
+
+    t0 = time.perf_counter()
+    for case in args.cases.split(","):
+        try:
+            run_case(case.strip(), args, results, write)
+        except Exception as e:
+            results.append({"case": case, "error": f"{type(e).__name__}: {str(e)[:300]}",
+                            "traceback": traceback.format_exc()[-1500:]})
+            log(f"[{case}] failed: {e}")
+        write()
+        log(f"[{case}] finished at {time.perf_counter() - t0:.0f}s")
+    log(f"wrote {out / 'bench_gpu_schwarz.md'}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,183 @@
+"""Device Schwarz (``schwarz_device``): same operator as host Schwarz, Warp kernels only, CPU backend here.
+
+* its apply equals the host-numpy evaluation of the same dense inverses to 1e-12
+  (the kernels are right) and host Schwarz's sparse-LU apply to what the patch
+  conditioning allows (1e-12 on a mild network, ≤ 1e-9 on the hard ones: two
+  exact float64 solvers of one patch matrix differ by ~cond·eps there);
+* PCG with it passes the hard cases of test_hard_cases.py (same referee) in
+  about the host iteration count; float32 patch storage still converges at
+  κ_i/κ = 1e13; floppy networks are detected in the setup.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from warpfibre.errors import ConvergenceError, InputError, NetworkCannotBearShear
+from warpfibre.model.network_model import build_model
+from warpfibre.solve.operator import StiffnessOperator
+from warpfibre.solve.pcg import solve_pcg
+from warpfibre.solve.preconditioners import auto_kind, build_preconditioner, stiffness_matrix
+from warpfibre.solve.preconditioners.schwarz_device import SchwarzDevice
+
+from test_hard_cases import CASES, GAMMA, _lc, _voronoi, case, parts, potential, reference
+
+OPTS = {"target_dofs": 300}  # the host hard-case tests' boxes
+
+
+@pytest.fixture(scope="module")
+def refs():
+    cache = {}
+
+    def get(name):
+        if name not in cache:
+            cache[name] = (case(name),) + reference(case(name))
+        return cache[name]
+
+    return get
+
+
+@pytest.fixture(scope="module")
+def pre(refs):
+    """Preconditioners built once per (case, kind, patch precision)."""
+    cache = {}
+
+    def get(name, kind="schwarz_device", **extra):
+        key = (name, kind, tuple(sorted(extra.items())))
+        if key not in cache:
+            model, op, k, *_ = refs(name)
+            cache[key] = build_preconditioner(op, kind, k=k, **OPTS, **extra)
+        return cache[key]
+
+    return get
+
+
+def _host_reference_apply(P: SchwarzDevice, k, r):
+    """z from P's own dense inverses, evaluated with numpy (what the kernels must reproduce)."""
+    from warpfibre.solve.preconditioners.schwarz_device import dense_inverses
+
+    B, S = dense_inverses(k, P.patches)
+    z = np.zeros_like(r)
+    for pd, b, s in zip(P.patches, B, S):
+        z[pd] += s * (b @ (s * r[pd]))
+    if P.phi is not None:
+        cinv = P.cinv.numpy().reshape(P.nc, P.nc)  # the dense coarse inverse (its accuracy: vs host below)
+        z += P.phi @ (cinv @ (P.phi.T @ r))
+    return z
+
+
+def _rand(n, seed=0):
+    return np.random.default_rng(seed).standard_normal(n)
+
+
+@pytest.mark.parametrize("name", ["incl_mu1e6_k1e13", "mikado_hinged"])
+def test_apply_matches_host(refs, pre, name):
+    model, op, k, *_ = refs(name)
+    Pd, Ph = pre(name), pre(name, "schwarz")
+    assert Pd.on_device and Pd.kind == "schwarz_device"
+    r = _rand(model.n_dof)
+    z = op.zeros()
+    Pd.apply(op.asarray(r), z)
+    zd = z.numpy()
+    zr = _host_reference_apply(Pd, k, r)
+    assert np.linalg.norm(zd - zr) <= 1e-12 * np.linalg.norm(zr)
+    zh = Ph.solve(r)
+    assert np.linalg.norm(zd - zh) <= 1e-9 * np.linalg.norm(zh)
+    assert abs(r @ (zd - zh)) <= 1e-10 * (r @ zh)  # the M-inner products agree
+
+
+def test_apply_matches_host_mild():
+    net = _voronoi(300)
+    model = build_model(net, 1.0, (3e-2 * _lc(net)) ** 2)
+    op = StiffnessOperator(model)
+    k = stiffness_matrix(model, op.element_matrices())
+    Pd = build_preconditioner(op, "schwarz_device", k=k, **OPTS)
+    Ph = build_preconditioner(op, "schwarz", k=k, **OPTS)
+    r = _rand(model.n_dof, 1)
+    z = op.zeros()
+    Pd.apply(op.asarray(r), z)
+    zh = Ph.solve(r)
+    assert np.linalg.norm(z.numpy() - zh) <= 1e-12 * np.linalg.norm(zh)
+
+
+def test_host_coarse_fallback_and_float32_storage(refs, pre):
+    name = "incl_mu1e6_k1e13"
+    model, op, k, *_ = refs(name)
+    P, Pf, P32 = pre(name), pre(name, coarse_dense_max=0), pre(name, patch_precision="float32")
+    assert not Pf.on_device and P.on_device and "float32" in P32.info["patch inverses"]
+    r = op.asarray(_rand(model.n_dof, 2))
+    outs = []
+    for Q in (P, Pf, P32):
+        z = op.zeros()
+        Q.apply(r, z)
+        outs.append(z.numpy())
+    assert np.linalg.norm(outs[1] - outs[0]) <= 1e-10 * np.linalg.norm(outs[0])
+    assert np.linalg.norm(outs[2] - outs[0]) <= 1e-5 * np.linalg.norm(outs[0])
+
+
+@pytest.mark.parametrize("name", CASES)
+def test_pcg_hard_cases(refs, pre, name):
+    """The hard-case referee of test_hard_cases.py, with the device preconditioner."""
+    model, op, k, f, w_ref, pi_ref = refs(name)
+    P = pre(name)
+    try:
+        w, info = solve_pcg(op, GAMMA, rtol=1e-13, precond=P)
+    except ConvergenceError as e:
+        assert e.history["residual_history"], "ConvergenceError without history"
+        pytest.xfail(f"{name}: PCG declined: {e}")
+    assert info["method"] == "pcg-schwarz_device"
+    pi = potential(k, f, w)
+    assert pi <= pi_ref + 1e-10 * abs(pi_ref), (name, pi, pi_ref, info["iterations"])
+    p_pcg, _ = parts(op, w)
+    p_ref, h_ref = parts(op, w_ref)
+    assert np.abs(p_pcg - p_ref).max() <= 1e-6 * h_ref
+    assert info["iterations"] < 400
+
+
+@pytest.mark.parametrize("name", ["incl_mu1e6_k1e13", "mikado_welded_incl"])
+def test_iterations_like_host(refs, pre, name):
+    model, op, k, f, w_ref, pi_ref = refs(name)
+    its = {}
+    for kind in ("schwarz", "schwarz_device"):
+        P = pre(name, kind)
+        _, info = solve_pcg(op, GAMMA, rtol=1e-8, precond=P)
+        its[kind] = info["iterations"]
+    assert abs(its["schwarz_device"] - its["schwarz"]) <= max(3, 0.1 * its["schwarz"]), its
+
+
+def test_float32_patches_at_hard_contrast(refs, pre):
+    """float32 patch inverses (float64 CG) at κ_i/κ = 1e13 still pass the hard-case referee (Π within
+    1e-10·|Π|, parts within 1e-6·H); in H they are ~3× the float64 Π floor off (docs/solver.md)."""
+    name = "incl_mu1e6_k1e13"
+    model, op, k, f, w_ref, pi_ref = refs(name)
+    w, info = solve_pcg(op, GAMMA, rtol=1e-10, precond=pre(name, patch_precision="float32"))
+    assert potential(k, f, w) <= pi_ref + 1e-10 * abs(pi_ref)
+    p_ref, h_ref = parts(op, w_ref)
+    assert np.abs(parts(op, w)[0] - p_ref).max() <= 1e-6 * h_ref
+    assert (potential(k, f, w) - pi_ref) / h_ref <= 1e-4
+
+
+def test_auto_and_options(refs):
+    assert auto_kind("cpu") == "schwarz"
+    model, op, k, *_ = refs("voronoi_lb1e-3")
+    P = build_preconditioner(op, "schwarz_device", k=k, patch_dof=500, overlap=2.0)
+    assert 250 <= float(P.info["patch DOFs"].split("mean ")[1].split(",")[0]) <= 1000
+    with pytest.raises(InputError, match="max_bytes"):
+        build_preconditioner(op, "schwarz_device", k=k, max_bytes=1e3)
+    with pytest.raises(InputError, match="patch_precision"):
+        build_preconditioner(op, "schwarz_device", k=k, patch_precision="float16")
+
+
+def test_floppy_network_detected():
+    from warpfibre.geometry.user import network_from_arrays
+
+    nodes = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0], [0.5, 0.5]])
+    segs = np.array([[0, 4], [1, 4], [4, 2], [4, 3]])
+    net = network_from_arrays(nodes, segs, width=2.0, height=1.0, fibre=np.array([0, 1, 1, 0]))
+    model = build_model(net, 1.0, 1e-6, joints="hinged", prune_floating=True)
+    op = StiffnessOperator(model)
+    with pytest.raises((NetworkCannotBearShear, ConvergenceError)):
+        P = build_preconditioner(op, "schwarz_device")
+        solve_pcg(op, GAMMA, precond=P)

@@ -1,0 +1,288 @@
+"""Two-level Schwarz (GDSW) applied entirely on the Warp device: dense patch inverses + dense coarse inverse.
+
+Same patches and coarse space Φ as :class:`~.schwarz.Schwarz` (its setup is
+reused); what changes is how the local problems are solved:
+
+* each patch matrix K_pp is diagonally scaled (S_p = diag(K_pp)^-½), Cholesky-
+  checked (not SPD or a pivot ≤ 1e-14 → ``NetworkCannotBearShear("mechanism")``)
+  and inverted densely on the host with batched numpy/LAPACK (patches padded
+  with identity to size classes of 32); B_p = (S_p K_pp S_p)⁻¹ is symmetrised
+  and uploaded in float64 or float32 (``patch_precision``) as one flat array
+  per ≤ 1 GiB chunk;
+* coarse level: Φ (and Φᵀ) as device CSR; K_c = ΦᵀKΦ is inverted densely
+  (float64, symmetric) and applied as a device GEMV when n_c ≤
+  ``coarse_dense_max``; beyond that K_c keeps its host sparse LU and only the
+  n_c-vectors Φᵀr / K_c⁻¹Φᵀr cross the bus (``on_device`` is then False).
+
+apply(r, z): z = Σ_p R_pᵀ S_p B_p S_p R_p r + Φ K_c⁻¹ Φᵀ r — six Warp launches
+(kernels/schwarz.py), float64 accumulation, the same code on ``cpu`` and
+``cuda``, CUDA-graph capturable when the coarse level is on the device.
+
+``patch_dof`` (optional) sets the box grid so that the mean patch *including
+its overlap* is about that many DOFs (memory ∝ Σ n_p², the apply streams it
+once); ``target_dofs`` (box DOFs, as for ``schwarz``) is used otherwise.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import scipy.sparse as sp
+import warp as wp
+
+from ...errors import InputError, NetworkCannotBearShear
+from ...geometry.network import BASE
+from .base import Preconditioner
+from .schwarz import Schwarz
+
+CHUNK_BYTES = 1 << 30  # one Warp array of patch inverses stays below 2^31 bytes (int32 strides)
+PAD = 32  # patch sizes are padded to multiples of this for the batched inversion
+MAX_BATCH_BYTES = 256 << 20  # host memory of one stacked inversion batch
+
+
+def _kernels():
+    from ...kernels import schwarz
+
+    return schwarz
+
+
+def box_dofs_for_patch(model, patch_dof: float, overlap: float) -> int:
+    """Box DOF target whose patch (box grown by ``overlap`` l_c on each side) has ≈ ``patch_dof`` DOFs."""
+    net = model.network
+    lc = float(np.mean(model.length[net.family == BASE])) if np.any(net.family == BASE) else float(np.mean(model.length))
+    rho = model.n_dof / float(net.box[0] * net.box[1])  # DOFs per area
+    side = np.sqrt(patch_dof / rho) - 2.0 * overlap * lc
+    side = max(side, 2.0 * lc)
+    return max(8, int(round(rho * side * side)))
+
+
+def dense_inverses(k: sp.csr_matrix, patches: list[np.ndarray]) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Scaled dense inverses B_p = (S K_pp S)⁻¹ (symmetric) and scales s_p = diag(K_pp)^-½, batched by size class."""
+    n_p = np.array([p.size for p in patches])
+    cls = -(-n_p // PAD) * PAD
+    B: list = [None] * len(patches)
+    S: list = [None] * len(patches)
+    for c in np.unique(cls):
+        members = np.flatnonzero(cls == c)
+        per = max(1, MAX_BATCH_BYTES // (8 * int(c) * int(c)))
+        for b0 in range(0, members.size, per):
+            batch = members[b0 : b0 + per]
+            A = np.zeros((batch.size, c, c))
+            for q, p in enumerate(batch):
+                pd = patches[p]
+                a = k[pd][:, pd].toarray()
+                d = a.diagonal()
+                if not np.all(d > 0):
+                    raise NetworkCannotBearShear("mechanism", f"patch {p} of K: a DOF has no stiffness (zero diagonal)")
+                s = 1.0 / np.sqrt(d)
+                m = pd.size
+                A[q, :m, :m] = 0.5 * (a + a.T) * s[:, None] * s[None, :]
+                A[q, np.arange(m, c), np.arange(m, c)] = 1.0
+                S[p] = s
+            try:
+                L = np.linalg.cholesky(A)
+            except np.linalg.LinAlgError:
+                L = None
+            if L is None or np.min(np.einsum("bii->bi", L)) ** 2 <= 1e-14:
+                for q, p in enumerate(batch):  # name the offending patch
+                    try:
+                        lq = np.linalg.cholesky(A[q])
+                        ok = np.min(np.diag(lq)) ** 2 > 1e-14
+                    except np.linalg.LinAlgError:
+                        ok = False
+                    if not ok:
+                        raise NetworkCannotBearShear("mechanism", f"patch {p} of K is (numerically) singular "
+                                                     f"(zero-energy modes)")
+            del L
+            inv = np.linalg.inv(A)
+            for q, p in enumerate(batch):
+                m = patches[p].size
+                bq = inv[q, :m, :m]
+                B[p] = 0.5 * (bq + bq.T)
+    return B, S
+
+
+def _csr_arrays(m: sp.spmatrix, device) -> tuple:
+    m = sp.csr_matrix(m)
+    m.sort_indices()
+    return (wp.array(m.indptr.astype(np.int32), dtype=wp.int32, device=device),
+            wp.array(m.indices.astype(np.int32), dtype=wp.int32, device=device),
+            wp.array(m.data.astype(np.float64), dtype=wp.float64, device=device))
+
+
+class SchwarzDevice(Preconditioner):
+    """Two-level additive Schwarz (GDSW) applied by Warp kernels on ``device`` (see module doc)."""
+
+    kind = "schwarz_device"
+
+    def __init__(
+        self,
+        model,
+        k: sp.csr_matrix,
+        device: str = "cpu",
+        patch_dof: float | None = None,
+        target_dofs: int = 300,
+        overlap: float = 4.5,
+        coarse: str | None = "gdsw",
+        merge_length: float = 1e-2,
+        boxes: tuple[int, int] | None = None,
+        patch_precision: str = "float64",
+        coarse_dense_max: int = 8192,
+        max_bytes: float | None = None,
+    ):
+        super().__init__(k.shape[0])
+        if patch_precision not in ("float64", "float32"):
+            raise InputError(f"patch_precision={patch_precision!r}: must be 'float64' or 'float32'")
+        t0 = time.perf_counter()
+        if patch_dof is not None:
+            if not (patch_dof > 0):
+                raise InputError(f"patch_dof={patch_dof!r}: must be positive")
+            target_dofs = box_dofs_for_patch(model, float(patch_dof), overlap)
+        k = sp.csr_matrix(k)
+
+        class _Geometry(Schwarz):  # the host Schwarz's boxes, patches and coarse space, without its factorisations
+            factor_patches = False
+            factor_coarse = False
+
+        geo = _Geometry(model, k, target_dofs=target_dofs, boxes=boxes, overlap=overlap, coarse=coarse,
+                        merge_length=merge_length)
+        t_geo = time.perf_counter() - t0
+        self.device = device
+        self.patches = geo.patches
+        self.box_grid = geo.box_grid
+        self.patch_precision = patch_precision
+        n_p = np.array([p.size for p in self.patches], dtype=np.int64)
+        itemsize = 8 if patch_precision == "float64" else 4
+        nbytes = int((n_p * n_p).sum()) * itemsize
+        if max_bytes is None:
+            dev = wp.get_device(device)
+            max_bytes = 0.6 * dev.total_memory if dev.is_cuda else 16e9
+        if nbytes > max_bytes:
+            raise InputError(f"schwarz_device: the dense patch inverses need {nbytes / 1e9:.2f} GB > max_bytes="
+                             f"{max_bytes / 1e9:.2f} GB; use a smaller patch_dof/target_dofs or overlap")
+
+        # ---- patch level: batched dense inverses (host), one upload
+        t1 = time.perf_counter()
+        B, S = dense_inverses(k, self.patches)
+        t_inv = time.perf_counter() - t1
+        t2 = time.perf_counter()
+        np_t = np.float64 if patch_precision == "float64" else np.float32
+        wp_t = wp.float64 if patch_precision == "float64" else wp.float32
+        voff = np.concatenate([[0], np.cumsum(n_p)]).astype(np.int64)
+        self.rows = int(voff[-1])
+        self.idx = wp.array(np.concatenate(self.patches).astype(np.int32), dtype=wp.int32, device=device)
+        self.scale = wp.array(np.concatenate(S), dtype=wp.float64, device=device)
+        self.row_patch = wp.array(np.repeat(np.arange(n_p.size), n_p).astype(np.int32), dtype=wp.int32, device=device)
+        self.voff = wp.array(voff.astype(np.int32), dtype=wp.int32, device=device)
+        self.rp = wp.zeros(self.rows, dtype=wp.float64, device=device)
+        # chunks of consecutive patches, each ≤ CHUNK_BYTES: (first row, rows, B array)
+        self.chunks = []
+        moff = np.zeros(n_p.size, dtype=np.int64)
+        p0 = 0
+        while p0 < n_p.size:
+            p1, size = p0, 0
+            while p1 < n_p.size and (p1 == p0 or (size + n_p[p1] ** 2) * itemsize <= CHUNK_BYTES):
+                moff[p1] = size
+                size += int(n_p[p1] ** 2)
+                p1 += 1
+            flat = np.concatenate([B[p].ravel(order="F") for p in range(p0, p1)]).astype(np_t)
+            self.chunks.append((int(voff[p0]), int(voff[p1] - voff[p0]), wp.array(flat, dtype=wp_t, device=device)))
+            p0 = p1
+        if moff.max(initial=0) + (n_p.max(initial=0) ** 2) >= 2**31:
+            raise InputError("schwarz_device: a patch inverse chunk exceeds int32 indexing")
+        self.moff = wp.array(moff.astype(np.int32), dtype=wp.int32, device=device)
+        del B
+
+        # ---- coarse level
+        self.phi = geo.phi
+        self.nc = 0 if self.phi is None else int(self.phi.shape[1])
+        self.coarse_on_device = True
+        self.coarse_solve = None
+        t_cinv = 0.0
+        if self.phi is not None:
+            self.phi_ptr, self.phi_col, self.phi_val = _csr_arrays(self.phi, device)
+            self.phit_ptr, self.phit_col, self.phit_val = _csr_arrays(self.phi.T, device)
+            self.rc = wp.zeros(self.nc, dtype=wp.float64, device=device)
+            self.yc = wp.zeros(self.nc, dtype=wp.float64, device=device)
+            t3 = time.perf_counter()
+            kc = geo.kc.toarray()
+            if self.nc <= coarse_dense_max:
+                cinv = dense_inverses(sp.csr_matrix(kc), [np.arange(self.nc)])
+                s = cinv[1][0]
+                c = cinv[0][0] * s[:, None] * s[None, :]
+                self.cinv = wp.array(np.ascontiguousarray(0.5 * (c + c.T)).ravel(), dtype=wp.float64, device=device)
+            else:
+                from .schwarz import _factor
+
+                self.coarse_on_device = False
+                self.coarse_solve = _factor(geo.kc, "coarse matrix")
+            t_cinv = time.perf_counter() - t3
+        self.on_device = self.coarse_on_device
+        is_cpu = wp.get_device(device).is_cpu
+        self.lanes = 1 if is_cpu else 32
+        self.nsplit = 1 if is_cpu else max(1, min(64, (1 << 18) // max(1, self.nc)))
+        self.split_chunk = -(-max(1, self.nc) // self.nsplit)
+        t_up = time.perf_counter() - t2 - t_cinv
+        self.setup_seconds = time.perf_counter() - t0
+        self.patch_bytes = nbytes
+        self.setup_times = {"geometry_and_gdsw": t_geo, "patch_inverses": t_inv, "coarse_inverse": t_cinv,
+                            "upload": t_up}
+        self.info = {
+            "boxes": f"{self.box_grid[0]} x {self.box_grid[1]} (target {target_dofs} DOF/box"
+            + (f", patch_dof {patch_dof:g})" if patch_dof is not None else ")"),
+            "patch DOFs": f"{n_p.size} patches, mean {n_p.mean():.0f}, max {n_p.max()} (overlap {overlap} l_c)",
+            "patch inverses": f"{patch_precision}, {nbytes / 1e6:.1f} MB in {len(self.chunks)} chunk(s)",
+            "coarse": f"{coarse}: {self.nc} vectors ({100 * self.nc / self.n:.1f}% of DOFs), "
+            + ("dense inverse on device" if self.coarse_on_device else "host sparse LU (n_c-vectors over the bus)")
+            + (f", Φ nnz {self.phi.nnz}" if self.phi is not None else ""),
+            "setup s": ", ".join(f"{a} {b:.3g}" for a, b in self.setup_times.items()),
+        }
+
+    def apply(self, r: wp.array, z: wp.array) -> None:
+        K = _kernels()
+        dev = self.device
+        z.zero_()
+        wp.launch(K.patch_gather, dim=self.rows, inputs=[self.idx, self.scale, r, self.rp], device=dev)
+        for row0, rows, B in self.chunks:
+            wp.launch(K.patch_apply, dim=rows, inputs=[row0, self.idx, self.scale, self.row_patch, self.voff,
+                                                       self.moff, B, self.rp, z], device=dev)
+        if self.phi is None:
+            return
+        self.rc.zero_()
+        wp.launch(K.csr_rows_lanes, dim=self.nc * self.lanes,
+                  inputs=[self.phit_ptr, self.phit_col, self.phit_val, r, self.lanes, self.rc], device=dev)
+        if self.coarse_on_device:
+            self.yc.zero_()
+            wp.launch(K.dense_symv_split, dim=(self.nsplit, self.nc),
+                      inputs=[self.cinv, self.rc, self.nc, self.split_chunk, self.yc], device=dev)
+        else:
+            self.yc.assign(self.coarse_solve(self.rc.numpy()))
+        wp.launch(K.csr_add_rows, dim=self.n, inputs=[self.phi_ptr, self.phi_col, self.phi_val, self.yc, z],
+                  device=dev)
+
+    def with_patch_precision(self, patch_precision: str) -> "SchwarzDevice":
+        """A copy sharing everything but the patch inverses, cast to ``patch_precision`` (cheap: no new setup).
+
+        Casting float32 → float64 does not restore float64 inverses: build from the host for that.
+        """
+        import copy
+
+        if patch_precision not in ("float64", "float32"):
+            raise InputError(f"patch_precision={patch_precision!r}: must be 'float64' or 'float32'")
+        t0 = time.perf_counter()
+        out = copy.copy(self)
+        wp_t = wp.float64 if patch_precision == "float64" else wp.float32
+        out.chunks = []
+        for row0, rows, B in self.chunks:
+            C = wp.empty(B.shape, dtype=wp_t, device=self.device)
+            wp.launch(_kernels().cast_copy, dim=B.shape[0], inputs=[B, C], device=self.device)
+            out.chunks.append((row0, rows, C))
+        out.patch_precision = patch_precision
+        out.patch_bytes = self.patch_bytes * (8 if patch_precision == "float64" else 4) // (
+            8 if self.patch_precision == "float64" else 4)
+        out.info = dict(self.info)
+        out.info["patch inverses"] = f"{patch_precision} (cast), {out.patch_bytes / 1e6:.1f} MB in {len(out.chunks)} chunk(s)"
+        out.setup_times = dict(self.setup_times, cast=time.perf_counter() - t0)
+        out.applications, out.apply_seconds = 0, 0.0
+        return out
