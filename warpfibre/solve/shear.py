@@ -16,7 +16,7 @@ from ..geometry.network import Network
 from ..model.beam import BeamOptions
 from ..model.network_model import NetworkModel, build_model
 from .direct import assemble_load, assemble_stiffness, check_mechanism, factorize, solve_direct
-from .operator import StiffnessOperator
+from .operator import StiffnessOperator, resolve_device
 from .results import EnergyBreakdown, ShearResult, affine_modulus, stress_modulus, wall_modulus
 
 SOLVERS = ("auto", "direct", "pcg")
@@ -33,10 +33,13 @@ def _check_gamma(gamma: float) -> float:
     return g
 
 
-def choose_solver(model: NetworkModel, device: str) -> str:
+def choose_solver(model: NetworkModel, device: str, precision: str = "float64") -> str:
     """``auto``: direct on the CPU (Warp's CPU backend runs kernels on one thread,
-    a sparse Cholesky/LU wins there at every size we measured); PCG on CUDA for
-    systems large enough to amortise the launch overheads."""
+    a sparse Cholesky/LU wins there at every size we measured, BENCHMARKS.md);
+    PCG on CUDA for systems large enough to amortise the launch overheads, and
+    whenever float32 is asked for (the direct solver is float64 only)."""
+    if precision != "float64":
+        return "pcg"
     if device.startswith("cuda") and model.n_dof >= 20_000:
         return "pcg"
     return "direct"
@@ -59,9 +62,9 @@ def solve_model(
             raise InputError(f"outputs: unknown output {o!r}; choose from {', '.join(OUTPUTS)}")
     if solver not in SOLVERS:
         raise InputError(f"solver={solver!r}: must be one of {', '.join(SOLVERS)}")
-    op = StiffnessOperator(model, device=device, precision=precision if solver != "direct" else "float64")
     if solver == "auto":
-        solver = choose_solver(model, op.device)
+        solver = choose_solver(model, resolve_device(device), precision)
+    op = StiffnessOperator(model, device=device, precision=precision if solver != "direct" else "float64")
     t0 = time.perf_counter()
     if model.n_dof == 0:  # every DOF prescribed: the affine field is the answer
         w, info = np.zeros(0), {"method": "none (no free DOFs)", "iterations": 0}
