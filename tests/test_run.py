@@ -252,3 +252,35 @@ def test_kill_and_resume_loses_nothing(tmp_path):
         for i in range(2):
             np.testing.assert_array_equal(a.point_fields(k, i)["segment_energy"], b.point_fields(k, i)["segment_energy"])
     assert len(b.attrs["runs"]) >= 1
+
+
+def test_existing_scheduler_address_equals_serial(tmp_path):
+    """--scheduler ADDRESS: realisations go to an already running dask cluster."""
+    from dask.distributed import LocalCluster
+
+    scene = tiny_scene(tmp_path, outputs=["energies"], realisations=2)
+    run_scene(scene, tmp_path / "serial.zarr", progress=False)
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                      silence_logs=40) as cluster:
+        s = run_scene(scene, tmp_path / "remote.zarr", scheduler=cluster.scheduler_address, progress=False)
+    assert s.done == 4 and cluster.scheduler_address in s.workers
+    assert_same_results(tmp_path / "serial.zarr", tmp_path / "remote.zarr", rtol=1e-12)
+
+
+def test_gpu_worker_placement(tmp_path, monkeypatch):
+    """workers='gpu': worker k is pinned to cuda:(k mod n_gpus), named workers stably; no GPU is refused."""
+    import warpfibre.run as run_mod
+
+    plugin = run_mod._WorkerSetupMixin(str(tmp_path / "caches"), None, gpus=2)
+    devices = []
+    for name in (0, 1, 2, 3, "tcp-worker-a", "tcp-worker-a"):
+        monkeypatch.setenv("WARP_CACHE_PATH", "unset")
+        plugin.setup(type("W", (), {"name": name})())
+        devices.append(os.environ[run_mod.DEVICE_ENV])
+    assert devices[:4] == ["cuda:0", "cuda:1", "cuda:0", "cuda:1"]
+    assert devices[4] == devices[5]  # same named worker, same GPU
+    assert os.environ["WARP_CACHE_PATH"].startswith(str(tmp_path / "caches"))  # private kernel cache
+    monkeypatch.delenv(run_mod.DEVICE_ENV)
+    monkeypatch.setattr(run_mod, "_gpu_count", lambda: 0)
+    with pytest.raises(InputError, match="no CUDA device"):
+        run_scene(tiny_scene(tmp_path), tmp_path / "gpu.zarr", workers="gpu", progress=False)

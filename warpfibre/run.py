@@ -51,6 +51,7 @@ import shutil
 import sys
 import time
 import traceback
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -456,8 +457,8 @@ class _WorkerSetupMixin:
         if self.gpus:
             try:
                 index = int(worker.name) % self.gpus
-            except (TypeError, ValueError):
-                index = abs(hash(worker.name)) % self.gpus
+            except (TypeError, ValueError):  # named workers: a stable hash (str hash is salted per process)
+                index = zlib.crc32(str(worker.name).encode()) % self.gpus
             os.environ[DEVICE_ENV] = f"cuda:{index}"
 
 
