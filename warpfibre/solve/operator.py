@@ -108,9 +108,7 @@ class StiffnessOperator:
     def load(self, gamma: float, out: wp.array | None = None) -> wp.array:
         """f = −K_fp · (γ u_aff): the load on free DOFs from the affine field."""
         out = self.zeros() if out is None else out
-        if not hasattr(self, "_zero"):
-            self._zero = self.zeros()
-        return self._affine_apply(self._zero, 0.0, -gamma, out)
+        return self._affine_apply(out, 0.0, -gamma, out)  # alpha_x = 0: x is never read
 
     def residual(self, x: wp.array, gamma: float, out: wp.array | None = None) -> wp.array:
         """r = f − K x."""
