@@ -21,14 +21,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
-import os
-import platform
 import sys
 from pathlib import Path
 
 import numpy as np
 from warpfibre.checks import jsonable as _jsonable
+from _bench import cpu_model  # noqa: F401  (re-exported for the study scripts)
 
 HERE = Path(__file__).resolve().parent
 SCENES = HERE / "scenes"
@@ -108,16 +106,6 @@ def run(scene, args, hooks=None, store_name: str | None = None):
     return st, st.dataset(), summary
 
 
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip() + f" ({os.cpu_count()} cores)"
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
 def device_name(device: str) -> str:
     if device.startswith("cuda"):
         try:
@@ -188,8 +176,6 @@ def _cell(v) -> str:
 
 def sizes(ds, point=None) -> dict:
     """W/l_c, L_i/l_c, L/l_c (means over realisations) of the store's points."""
-    import xarray as xr  # noqa: F401
-
     lc = ds["l_c"].values
     out = {"l_c": np.nanmean(lc, axis=1)}
     if "L_i" in ds:

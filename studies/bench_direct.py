@@ -21,10 +21,7 @@ from warpfibre.model import build_model
 from warpfibre.solve.direct import factorize
 from warpfibre.solve.shear import solve_model
 
-try:
-    from gpu_probe import cpu_model
-except ImportError:  # run from elsewhere
-    from studies.gpu_probe import cpu_model
+from _bench import cpu_model
 
 
 def mikado_realisation(method: str, seed: int = 1) -> dict:

@@ -17,18 +17,9 @@ import time
 
 import numpy as np
 
+from _bench import cpu_model
+
 from warpfibre.geometry import cut_walls, insert_inclusion, mikado, n_fibres_for, network_stats, voronoi
-
-
-def cpu_model() -> str:
-    try:
-        with open("/proc/cpuinfo") as fh:
-            for line in fh:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 def median_time(fn, repeats: int = 3):

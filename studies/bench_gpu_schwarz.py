@@ -23,13 +23,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
 import sys
 import time
 import traceback
 from pathlib import Path
 
 import numpy as np
+
+from _bench import cpu_model, median_time
 
 GAMMA = 1e-5
 # (label, options) of the schwarz_device variants; the memory/bandwidth knob is the patch size
@@ -50,16 +51,6 @@ SMALL_VARIANTS = [
 
 def log(*a):
     print(*a, flush=True)
-
-
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
 
 
 def build_case(name: str, small: bool, seed: int = 1):
@@ -90,17 +81,6 @@ def build_case(name: str, small: bool, seed: int = 1):
 
 def potential(k, f, w) -> float:
     return float(0.5 * w @ (k @ w) - f @ w)
-
-
-def median_time(fn, repeat, sync):
-    ts = []
-    for _ in range(repeat):
-        sync()
-        t = time.perf_counter()
-        fn()
-        sync()
-        ts.append(time.perf_counter() - t)
-    return float(np.median(ts))
 
 
 def direct_reference(k, f, rec):

@@ -13,12 +13,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
 import statistics
 import time
 from pathlib import Path
 
 import numpy as np
+
+from _bench import cpu_model
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
@@ -31,16 +32,6 @@ from warpfibre.solve.pcg import solve_pcg
 from warpfibre.solve.preconditioners import build_preconditioner
 
 GAMMA = 1e-5
-
-
-def cpu_model() -> str:
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 def model_for(n_dof: float, lbr=1e-3, inclusion=True, beam=None, seed=1):
