@@ -232,3 +232,24 @@ def test_superlu_nested_dissection_equals_plain_superlu(composite, boundary):
     assert info["method"] == "direct-superlu-nd"
     scale = np.abs(x_pl).max()
     np.testing.assert_allclose(x_nd, x_pl, atol=1e-8 * scale)
+
+
+def test_user_network_free_and_clamped_sides():
+    """A non-periodic user network (e.g. from a segmented image): free sides or clamped sides."""
+    from warpfibre.geometry import network_from_arrays
+
+    base = voronoi(n_seeds=120, width=10.0, seed=8).cut_walls()
+    keep = ~np.any(base.image[:, :1] != 0, axis=1)  # drop the x-periodic segments: a non-periodic patch
+    kw = dict(nodes=base.nodes, segments=base.segments[keep], width=base.width, height=base.height)
+    free = network_from_arrays(**kw, wall=base.wall, sides="free")
+    # the user says which nodes are clamped: here those within 0.5 of the left/right edges
+    wall = base.wall.copy()
+    near_side = (base.nodes[:, 0] < 0.5) | (base.nodes[:, 0] > base.width - 0.5)
+    wall[near_side & (wall == wf.INTERIOR)] = wf.SIDE
+    clamped = network_from_arrays(**kw, wall=wall)
+    assert np.sum(clamped.wall == wf.SIDE) > 0
+    assert free.periodic == (False, False)
+    r_free = wf.shear(free, gamma=1e-5, mu=1.0, kappa=1e-4, solver="direct")
+    r_clamped = wf.shear(clamped, gamma=1e-5, mu=1.0, kappa=1e-4, solver="direct")
+    assert r_clamped.G > r_free.G > 0  # clamping the sides can only stiffen
+    assert r_free.G_wall == pytest.approx(r_free.G, rel=1e-8)
