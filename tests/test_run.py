@@ -271,6 +271,7 @@ def test_gpu_worker_placement(tmp_path, monkeypatch):
     """workers='gpu': worker k is pinned to cuda:(k mod n_gpus), named workers stably; no GPU is refused."""
     import warpfibre.run as run_mod
 
+    monkeypatch.setenv(run_mod.DEVICE_ENV, "")  # records the original (absent) state, restored after the test
     plugin = run_mod._WorkerSetupMixin(str(tmp_path / "caches"), None, gpus=2)
     devices = []
     for name in (0, 1, 2, 3, "tcp-worker-a", "tcp-worker-a"):
