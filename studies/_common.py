@@ -103,6 +103,13 @@ def run(scene, args, hooks=None, store_name: str | None = None):
     if not args.quiet:
         print(summary)
     st = open_store(path, mode="r+")
+    status = st.status()
+    if (status == 2).any():  # say why, instead of failing later inside a fit on NaNs
+        reasons = sorted({str(r) for r in st.reasons()[status == 2]})
+        msg = f"{int((status == 2).sum())} of {status.size} solves failed in {path}: " + "; ".join(reasons[:3])
+        if not (status == 1).any(axis=1).all():
+            raise SystemExit(f"error: {msg} (some sweep points have no finished realisation)")
+        print(f"warning: {msg}", file=sys.stderr)
     return st, st.dataset(), summary
 
 
