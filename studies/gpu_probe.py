@@ -77,12 +77,12 @@ def run_case(name: str, preconditioners: list[str], rtol: float, device: str, ma
     gamma = 1e-5
 
     # direct referee on this machine's CPU
-    op_cpu = StiffnessOperator(model, device="cpu")
+    op_cpu = StiffnessOperator(model, device=device)  # element matrices on the device (no CPU compiler there)
     ke = op_cpu.element_matrices()
     k = assemble_stiffness(model, ke)
     f = assemble_load(model, ke, gamma)
     t = time.perf_counter()
-    fac = factorize(k)
+    fac = factorize(k, coords=model.dof_coordinates())  # nested dissection for SuperLU
     w_d, dinfo = solve_direct(k, f, factor=fac)
     info["direct"] = dict(method=fac.method, seconds=time.perf_counter() - t + 0.0,
                           factor_seconds=fac.factor_seconds, relative_residual=dinfo["relative_residual"])
