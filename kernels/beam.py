@@ -68,23 +68,39 @@ def gather(x: wp.array(dtype=Any), k: wp.int32):
 
 
 @wp.func
-def global_end_forces(
-    dx1: Any, dy1: Any, t1: Any, dx2: Any, dy2: Any, t2: Any, cs: Any, sn: Any, ell: Any, a: Any, c: Any, phi: Any
-):
-    """Global-frame end forces for global end displacements (rotate, element, rotate back)."""
-    u1 = cs * dx1 + sn * dy1
-    v1 = -sn * dx1 + cs * dy1
-    u2 = cs * dx2 + sn * dy2
-    v2 = -sn * dx2 + cs * dy2
-    f = local_end_forces(u1, v1, t1, u2, v2, t2, ell, a, c, phi)
+def end_displacements(x: wp.array(dtype=Any), dofs: wp.array2d(dtype=wp.int32), affine: wp.array2d(dtype=Any),
+                      s: wp.int32, alpha_x: Any, alpha_a: Any):
+    """Segment s's global end displacements alpha_x x[dofs] + alpha_a affine (a vector of 6)."""
     return wp.vector(
-        cs * f[0] - sn * f[1],
-        sn * f[0] + cs * f[1],
-        f[2],
-        cs * f[3] - sn * f[4],
-        sn * f[3] + cs * f[4],
-        f[5],
+        alpha_x * gather(x, dofs[s, 0]) + alpha_a * affine[s, 0],
+        alpha_x * gather(x, dofs[s, 1]) + alpha_a * affine[s, 1],
+        alpha_x * gather(x, dofs[s, 2]) + alpha_a * affine[s, 2],
+        alpha_x * gather(x, dofs[s, 3]) + alpha_a * affine[s, 3],
+        alpha_x * gather(x, dofs[s, 4]) + alpha_a * affine[s, 4],
+        alpha_x * gather(x, dofs[s, 5]) + alpha_a * affine[s, 5],
     )
+
+
+@wp.func
+def rotate(d: Any, cs: Any, sn: Any):
+    """(x, y, θ) pairs of a 6-vector rotated by the angle with cosine cs, sine sn (global → local)."""
+    return wp.vector(
+        cs * d[0] + sn * d[1], -sn * d[0] + cs * d[1], d[2],
+        cs * d[3] + sn * d[4], -sn * d[3] + cs * d[4], d[5],
+    )
+
+
+@wp.func
+def local_forces_of(d: Any, cs: Any, sn: Any, ell: Any, a: Any, c: Any, phi: Any):
+    """Local end forces for global end displacements d (a vector of 6)."""
+    u = rotate(d, cs, sn)
+    return local_end_forces(u[0], u[1], u[2], u[3], u[4], u[5], ell, a, c, phi)
+
+
+@wp.func
+def global_end_forces(d: Any, cs: Any, sn: Any, ell: Any, a: Any, c: Any, phi: Any):
+    """Global-frame end forces for global end displacements (rotate, element, rotate back)."""
+    return rotate(local_forces_of(d, cs, sn, ell, a, c, phi), cs, -sn)
 
 
 @wp.func
@@ -102,11 +118,11 @@ def apply_stiffness(
 ):
     """y += K x over free DOFs (y must be zeroed by the caller)."""
     s = wp.tid()
-    f = global_end_forces(
+    d = wp.vector(
         gather(x, dofs[s, 0]), gather(x, dofs[s, 1]), gather(x, dofs[s, 2]),
         gather(x, dofs[s, 3]), gather(x, dofs[s, 4]), gather(x, dofs[s, 5]),
-        geom[s, 0], geom[s, 1], geom[s, 2], geom[s, 3], geom[s, 4], geom[s, 5],
     )
+    f = global_end_forces(d, geom[s, 0], geom[s, 1], geom[s, 2], geom[s, 3], geom[s, 4], geom[s, 5])
     for k in range(6):
         scatter(y, dofs[s, k], f[k])
 
@@ -127,15 +143,8 @@ def apply_stiffness_affine(
     alpha_a = -γ the residual f − K x.
     """
     s = wp.tid()
-    d0 = alpha_x * gather(x, dofs[s, 0]) + alpha_a * affine[s, 0]
-    d1 = alpha_x * gather(x, dofs[s, 1]) + alpha_a * affine[s, 1]
-    d2 = alpha_x * gather(x, dofs[s, 2]) + alpha_a * affine[s, 2]
-    d3 = alpha_x * gather(x, dofs[s, 3]) + alpha_a * affine[s, 3]
-    d4 = alpha_x * gather(x, dofs[s, 4]) + alpha_a * affine[s, 4]
-    d5 = alpha_x * gather(x, dofs[s, 5]) + alpha_a * affine[s, 5]
-    f = global_end_forces(
-        d0, d1, d2, d3, d4, d5, geom[s, 0], geom[s, 1], geom[s, 2], geom[s, 3], geom[s, 4], geom[s, 5]
-    )
+    d = end_displacements(x, dofs, affine, s, alpha_x, alpha_a)
+    f = global_end_forces(d, geom[s, 0], geom[s, 1], geom[s, 2], geom[s, 3], geom[s, 4], geom[s, 5])
     for k in range(6):
         scatter(y, dofs[s, k], f[k])
 
@@ -146,9 +155,7 @@ def element_matrices(geom: wp.array2d(dtype=wp.float64), out: wp.array3d(dtype=w
     s, k = wp.tid()
     e = wp.vector(wp.float64(0.0), wp.float64(0.0), wp.float64(0.0), wp.float64(0.0), wp.float64(0.0), wp.float64(0.0))
     e[k] = wp.float64(1.0)
-    f = global_end_forces(
-        e[0], e[1], e[2], e[3], e[4], e[5], geom[s, 0], geom[s, 1], geom[s, 2], geom[s, 3], geom[s, 4], geom[s, 5]
-    )
+    f = global_end_forces(e, geom[s, 0], geom[s, 1], geom[s, 2], geom[s, 3], geom[s, 4], geom[s, 5])
     for r in range(6):
         out[s, r, k] = f[r]
 
@@ -178,20 +185,9 @@ def segment_response(
     the three parts sum to ½ dᵀ k d and equal the sums over explicit elements.
     """
     s = wp.tid()
-    cs = geom[s, 0]
-    sn = geom[s, 1]
     ell = geom[s, 2]
-    dx1 = gather(x, dofs[s, 0]) + gamma * affine[s, 0]
-    dy1 = gather(x, dofs[s, 1]) + gamma * affine[s, 1]
-    t1 = gather(x, dofs[s, 2]) + gamma * affine[s, 2]
-    dx2 = gather(x, dofs[s, 3]) + gamma * affine[s, 3]
-    dy2 = gather(x, dofs[s, 4]) + gamma * affine[s, 4]
-    t2 = gather(x, dofs[s, 5]) + gamma * affine[s, 5]
-    u1 = cs * dx1 + sn * dy1
-    v1 = -sn * dx1 + cs * dy1
-    u2 = cs * dx2 + sn * dy2
-    v2 = -sn * dx2 + cs * dy2
-    f = local_end_forces(u1, v1, t1, u2, v2, t2, ell, geom[s, 3], geom[s, 4], geom[s, 5])
+    d = end_displacements(x, dofs, affine, s, type(gamma)(1.0), gamma)
+    f = local_forces_of(d, geom[s, 0], geom[s, 1], ell, geom[s, 3], geom[s, 4], geom[s, 5])
     for k in range(6):
         forces[s, k] = f[k]
     mu = split[s, 0]
