@@ -20,7 +20,6 @@ from warpfibre.model.network_model import build_model
 from warpfibre.solve.direct import assemble_load, assemble_stiffness
 from warpfibre.solve.operator import StiffnessOperator
 from warpfibre.solve.pcg import solve_pcg
-from warpfibre.solve.preconditioners import build_preconditioner
 
 GAMMA = 1e-5
 
@@ -238,16 +237,21 @@ def test_float32_meets_documented_accuracy(refs):
     assert info["precision"] == "float32"
 
 
-def test_floppy_network_detected_not_iterated():
-    """A hinged network with a mechanism: the preconditioner's factorisation says so."""
-    from warpfibre.errors import NetworkCannotBearShear
+def hinged_sway_frame():
+    """A hinged frame between the walls with a mechanism: it can sway."""
     from warpfibre.geometry.user import network_from_arrays
 
-    # a hinged square frame between the walls: it can sway
     nodes = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0], [0.5, 0.5]])
     segs = np.array([[0, 4], [1, 4], [4, 2], [4, 3]])
     net = network_from_arrays(nodes, segs, width=2.0, height=1.0, fibre=np.array([0, 1, 1, 0]))
-    model = build_model(net, 1.0, 1e-6, joints="hinged", prune_floating=True)
-    op = StiffnessOperator(model)
+    return build_model(net, 1.0, 1e-6, joints="hinged", prune_floating=True)
+
+
+@pytest.mark.parametrize("preconditioner", ["schwarz", "schwarz_device"])
+def test_floppy_network_detected_not_iterated(preconditioner):
+    """A hinged network with a mechanism: the preconditioner's factorisation says so."""
+    from warpfibre.errors import NetworkCannotBearShear
+
+    op = StiffnessOperator(hinged_sway_frame())
     with pytest.raises((NetworkCannotBearShear, ConvergenceError)):
-        solve_pcg(op, GAMMA, preconditioner="schwarz")
+        solve_pcg(op, GAMMA, preconditioner=preconditioner)

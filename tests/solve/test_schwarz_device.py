@@ -13,9 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import scipy.sparse as sp
 
-from warpfibre.errors import ConvergenceError, InputError, NetworkCannotBearShear
+from warpfibre.errors import ConvergenceError, InputError
 from warpfibre.model.network_model import build_model
 from warpfibre.solve.operator import StiffnessOperator
 from warpfibre.solve.pcg import solve_pcg
@@ -168,16 +167,3 @@ def test_auto_and_options(refs):
         build_preconditioner(op, "schwarz_device", k=k, max_bytes=1e3)
     with pytest.raises(InputError, match="patch_precision"):
         build_preconditioner(op, "schwarz_device", k=k, patch_precision="float16")
-
-
-def test_floppy_network_detected():
-    from warpfibre.geometry.user import network_from_arrays
-
-    nodes = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0], [0.5, 0.5]])
-    segs = np.array([[0, 4], [1, 4], [4, 2], [4, 3]])
-    net = network_from_arrays(nodes, segs, width=2.0, height=1.0, fibre=np.array([0, 1, 1, 0]))
-    model = build_model(net, 1.0, 1e-6, joints="hinged", prune_floating=True)
-    op = StiffnessOperator(model)
-    with pytest.raises((NetworkCannotBearShear, ConvergenceError)):
-        P = build_preconditioner(op, "schwarz_device")
-        solve_pcg(op, GAMMA, precond=P)
