@@ -83,36 +83,26 @@ def potential(k, f, w) -> float:
     return float(0.5 * w @ (k @ w) - f @ w)
 
 
-def direct_reference(k, f, rec):
-    """CHOLMOD if installed, else SuperLU (symmetric mode); factor and solve timed, best Π of 2 refinements."""
-    import scipy.sparse as sp
-    import scipy.sparse.linalg as spla
+def direct_reference(k, f, rec, coords):
+    """Direct solve on this machine's CPU: CHOLMOD if installed, else SuperLU with geometric nested dissection.
 
-    from warpfibre.solve.direct import HAVE_CHOLMOD
+    Factor and solve are timed separately; the referee Π is the best of the plain
+    solve and two steps of iterative refinement.
+    """
+    from warpfibre.solve.direct import factorize
 
+    fac = factorize(k.tocsc(), coords=coords)
     t = time.perf_counter()
-    if HAVE_CHOLMOD:
-        from sksparse.cholmod import cholesky
-
-        fac = cholesky(sp.csc_matrix(k))
-        method = "cholmod"
-        solve = fac
-    else:
-        lu = spla.splu(sp.csc_matrix(k), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                       options={"SymmetricMode": True})
-        method = "superlu"
-        solve = lu.solve
-    tf = time.perf_counter() - t
-    t = time.perf_counter()
-    x = solve(f)
+    x = fac.solve(f)
     ts = time.perf_counter() - t
     best = (x, potential(k, f, x))
     for _ in range(2):
-        x = x + solve(f - k @ x)
+        x = x + fac.solve(f - k @ x)
         p = potential(k, f, x)
         if p < best[1]:
             best = (x, p)
-    rec["direct"] = dict(method=method, factor_seconds=tf, solve_seconds=ts, seconds=tf + ts, potential=best[1])
+    rec["direct"] = dict(method=fac.method, factor_seconds=fac.factor_seconds, solve_seconds=ts,
+                         seconds=fac.factor_seconds + ts, potential=best[1])
     return best
 
 
@@ -169,12 +159,12 @@ def run_case(name, args, results, write):
     model, rec = build_case(name, args.small)
     results.append(rec)
     log(f"[{name}] n_dof={rec['n_dof']} built in {rec['build_seconds']:.1f}s")
-    op_cpu = StiffnessOperator(model, device="cpu")
+    op_cpu = StiffnessOperator(model, device=dev)  # element matrices where kernels compile (the GPU host has no CPU compiler)
     ke = op_cpu.element_matrices()
     k = assemble_stiffness(model, ke).tocsr()
     f = assemble_load(model, ke, GAMMA)
     try:
-        w_d, pi_d = direct_reference(k, f, rec)
+        w_d, pi_d = direct_reference(k, f, rec, model.dof_coordinates())
     except Exception as e:  # no referee: record, keep timing
         rec["direct"] = {"error": f"{type(e).__name__}: {str(e)[:300]}"}
         w_d, pi_d = np.zeros(model.n_dof), float("nan")
@@ -184,7 +174,7 @@ def run_case(name, args, results, write):
     op = StiffnessOperator(model, device=dev)
     big = wp.zeros((4 if args.small else 64) * 1024 * 1024 // 8, dtype=wp.float64, device=dev)
     big2 = wp.zeros_like(big)
-    t_copy = median_time(lambda: wp.copy(big2, big), 20, sync)
+    t_copy = median_time(lambda a=big, b=big2: wp.copy(b, a), 20, sync)
     rec["copy_bandwidth_GBps"] = 2 * big.size * 8 / t_copy / 1e9
     x = op.asarray(np.ones(op.n))
     y = op.zeros()

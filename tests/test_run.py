@@ -226,7 +226,9 @@ def test_kill_and_resume_loses_nothing(tmp_path):
             _wait_for(lambda: (out / "status" / "c").exists() and any((out / "status" / "c").rglob("*")), 60)
             time.sleep(0.15)
         else:  # in the middle of a chunk write: a half-written temporary file exists
-            assert _wait_for(lambda: out.exists() and any(out.rglob("*.partial")), 60)
+            # a delayed chunk of an energy array (not a coordinate chunk of the store's creation)
+            assert _wait_for(lambda: out.exists() and any("energy" in str(p.relative_to(out))
+                                                          for p in out.rglob("*.partial")), 60)
             mid_write += 1
         proc.send_signal(signal.SIGKILL)
         proc.wait()

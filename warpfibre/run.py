@@ -74,6 +74,7 @@ class _RealisationCache:
     seed: int
     networks: dict = field(default_factory=dict)
     bases: dict = field(default_factory=dict)
+    symbolic: object = None  # a direct.SymbolicCache: one analysis per sparsity pattern (μ_i, κ_i sweeps)
     full: bool = False  # hooks: keep segment energies and displacements of every solve (base included)
 
 
@@ -159,8 +160,11 @@ def _model_kwargs(cfg: dict) -> dict:
     )
 
 
-def _solve(net, mu: float, kappa: float, cfg: dict, outputs: tuple[str, ...]):
-    """Build the model and solve it with the scene's solver settings."""
+def _solve(net, mu: float, kappa: float, cfg: dict, outputs: tuple[str, ...], symbolic=None):
+    """Build the model and solve it with the scene's solver settings.
+
+    symbolic: a SymbolicCache the direct solver shares across one realisation's points.
+    """
     from .model.network_model import build_model
     from .solve.operator import resolve_device
     from .solve.shear import choose_solver, solve_model
@@ -172,6 +176,8 @@ def _solve(net, mu: float, kappa: float, cfg: dict, outputs: tuple[str, ...]):
     opts = dict(s.get("options") or {})
     if method == "pcg" and s.get("rtol") is not None:
         opts["rtol"] = s["rtol"]
+    if method == "direct" and symbolic is not None:
+        opts["symbolic"] = symbolic
     return solve_model(model, cfg["loading"]["gamma"], solver=method, device=device, precision=s["precision"],
                        outputs=outputs, **opts)
 
@@ -243,7 +249,11 @@ def _point(scene: Scene, point: int, cache: _RealisationCache):
     else:
         net = base_net
     need = ("segment_energy", "displacement") if cache.full else _solver_outputs(outputs)
-    res = _solve(net, mu, kappa, cfg, need)
+    if cache.symbolic is None:
+        from .solve.direct import SymbolicCache
+
+        cache.symbolic = SymbolicCache()
+    res = _solve(net, mu, kappa, cfg, need, cache.symbolic)
     solved = res.network
     e = res.energy
     scalars.update(

@@ -253,3 +253,30 @@ def test_user_network_free_and_clamped_sides():
     r_clamped = wf.shear(clamped, gamma=1e-5, mu=1.0, kappa=1e-4, solver="direct")
     assert r_clamped.G > r_free.G > 0  # clamping the sides can only stiffen
     assert r_free.G_wall == pytest.approx(r_free.G, rel=1e-8)
+
+
+@pytest.mark.parametrize("method", ["superlu", "cholmod"])
+def test_symbolic_cache_reuses_analysis_across_a_stiffness_sweep(composite, method):
+    """A μ_i sweep keeps K's pattern: one analysis, same answers as fresh factorisations; a new pattern misses."""
+    from warpfibre.solve.direct import HAVE_CHOLMOD, SymbolicCache, assemble_load, factorize, solve_direct
+
+    if method == "cholmod" and not HAVE_CHOLMOD:
+        pytest.skip("CHOLMOD (scikit-sparse) not installed")
+    import dataclasses
+
+    cache = SymbolicCache(max_entries=2)
+    for mu_i in (1e-3, 1.0, 1e3):  # the inclusion's stretching stiffness changes, its pattern does not
+        net = dataclasses.replace(composite, mu=np.where(composite.family == 1, mu_i, np.nan))
+        model = build_model(net, 1.0, 1e-5)
+        op = StiffnessOperator(model)
+        ke = op.element_matrices()
+        k, f = assemble_stiffness(model, ke), assemble_load(model, ke, 1e-5)
+        coords = model.dof_coordinates()
+        x_c, _ = solve_direct(k, f, factor=factorize(k, method, coords=coords, symbolic=cache))
+        x_f, _ = solve_direct(k, f, factor=factorize(k, method, coords=coords))
+        np.testing.assert_allclose(x_c, x_f, atol=1e-10 * np.abs(x_f).max())
+    assert (cache.misses, cache.hits, len(cache)) == (1, 2, 1)
+    other = build_model(voronoi(n_seeds=40, width=5.0, seed=3), 1.0, 1e-5)
+    ko = assemble_stiffness(other, StiffnessOperator(other).element_matrices())
+    factorize(ko, method, coords=other.dof_coordinates(), symbolic=cache)
+    assert (cache.misses, len(cache)) == (2, 2)

@@ -77,13 +77,17 @@ def solve_model(
         coords = model.dof_coordinates()
         if model.joints == "hinged" and "factor" not in solver_options:
             check_mechanism(k, coords=coords)
-        factor = solver_options.pop("factor", None) or factorize(k, solver_options.pop("method", "auto"), coords=coords)
+        symbolic = solver_options.pop("symbolic", None)
+        factor = solver_options.pop("factor", None) or factorize(
+            k, solver_options.pop("method", "auto"), coords=coords, symbolic=symbolic
+        )
         w, info = solve_direct(k, f, factor=factor, refine=solver_options.pop("refine", 2))
         if solver_options:
             raise InputError(f"unknown direct solver options: {sorted(solver_options)}")
     else:
         from .pcg import solve_pcg  # the matrix-free path
 
+        solver_options.pop("symbolic", None)  # a direct-solver cache: nothing to reuse here
         w, info = solve_pcg(op, gamma, **solver_options)
     info["seconds"] = time.perf_counter() - t0
     info["device"] = op.device
@@ -167,7 +171,8 @@ def shear(
     are always returned): any of ``segment_energy``, ``segment_forces``,
     ``displacement``.
     solver_options: passed to the solver (e.g. ``rtol``, ``preconditioner``
-    for PCG; ``method``, ``refine`` for direct).
+    for PCG; ``method``, ``refine``, ``symbolic`` (a
+    :class:`~warpfibre.solve.direct.SymbolicCache`) for direct).
     """
     beam = BeamOptions(element=element, elements_per_segment=elements_per_segment, shear_ratio=shear_ratio)
     model = build_model(network, mu, kappa, boundary=boundary, joints=joints, beam=beam, prune_floating=prune_floating)

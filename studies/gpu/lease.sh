@@ -1,0 +1,17 @@
+#!/bin/bash
+# One GPU lease, run from the repository root on the device machine (see BENCHMARKS.md, "GPU recipe").
+# Usage: studies/gpu/lease.sh STEP   (STEP = matvec | voronoi | mikado | probe); results under $OUT/STEP.
+set -u
+test -d /tmp/gw/warp || { echo "warp not unpacked in /tmp/gw"; exit 3; }
+export PYTHONPATH=/tmp/gw:$PWD PYTHONUNBUFFERED=1 WARP_CACHE_PATH=/tmp/wc
+ln -sfn ../kernels warpfibre/kernels   # warpfibre is not installed there: the kernels subpackage by symlink
+cd studies
+nvidia-smi --query-gpu=name,memory.total,clocks.max.sm --format=csv > "$OUT/nvidia-smi.csv" 2>&1
+step=$1; shift
+case $step in
+  matvec)  timeout "${T:-300}" python3 bench_matvec.py --device cuda:0 --out "$OUT/matvec" "$@" ;;
+  voronoi) timeout "${T:-540}" python3 bench_gpu_schwarz.py --device cuda:0 --cases voronoi --out "$OUT/voronoi" "$@" ;;
+  mikado)  timeout "${T:-540}" python3 bench_gpu_schwarz.py --device cuda:0 --cases mikado --out "$OUT/mikado" "$@" ;;
+  probe)   timeout "${T:-540}" python3 gpu_probe.py --device cuda:0 --out "$OUT/probe" "$@" ;;
+  *) echo "unknown step $step"; exit 2 ;;
+esac
