@@ -130,7 +130,14 @@ def run_variant(label, P, op, k, f, pi_d, h_d, dev, sync, rtol, n_apply, maxiter
         rec["apply_bytes"] = int(rec["patch_bytes"] + rows * (4 + 8 + 4 + 8 + 8 + 8) + phib + cb + 3 * op.n * 8)
     graph = wp.get_device(dev).is_cuda and P.on_device
     rec["graph"] = graph
-    w, info = solve_pcg(op, GAMMA, rtol=rtol, precond=P, maxiter=maxiter, graph=graph)  # cold (compile, capture)
+    try:
+        w, info = solve_pcg(op, GAMMA, rtol=rtol, precond=P, maxiter=maxiter, graph=graph)  # cold (compile, capture)
+    except Exception as e:  # a failed capture must not cost the measurement: record it, run uncaptured
+        if not graph:
+            raise
+        rec["graph_error"] = f"{type(e).__name__}: {str(e)[:300]}"
+        graph = rec["graph"] = False
+        w, info = solve_pcg(op, GAMMA, rtol=rtol, precond=P, maxiter=maxiter, graph=False)
     sync()
     rec["solve_seconds_cold"] = info["solve_seconds"]
     t = time.perf_counter()

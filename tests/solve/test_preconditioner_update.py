@@ -1,0 +1,85 @@
+"""Reusing a Schwarz preconditioner across a μ_i / κ_i sweep (updated_schwarz)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from warpfibre.errors import InputError
+from warpfibre.geometry import network_stats, voronoi
+from warpfibre.model import build_model
+from warpfibre.solve.direct import assemble_load, factorize, solve_direct
+from warpfibre.solve.operator import StiffnessOperator
+from warpfibre.solve.pcg import solve_pcg
+from warpfibre.solve.preconditioners import build_preconditioner
+from warpfibre.solve.preconditioners.base import stiffness_matrix
+from warpfibre.solve.preconditioners.update import changed_dofs, updated_schwarz
+
+GAMMA = 1e-5
+OPTS = dict(target_dofs=150, overlap=3.0)
+
+
+@pytest.fixture(scope="module")
+def sweep():
+    """A 2.9k-DOF Voronoi composite (l_b/l_c = 1e-3, κ_i/κ = 1e11) and a function of (μ_i/μ, κ_i/κ)."""
+    base = voronoi(n_seeds=500, width=1.0, seed=4)
+    lc = network_stats(base).l_c
+    kappa = (1e-3 * lc) ** 2
+    comp = base.with_inclusion(length=12 * lc, angle=np.pi / 4, mu=1e3, kappa=1e11 * kappa)
+    fam = comp.family == 1
+
+    def build(mu_ratio, kappa_ratio):
+        net = dataclasses.replace(comp, mu=np.where(fam, mu_ratio, np.nan), kappa=np.where(fam, kappa_ratio * kappa, np.nan))
+        model = build_model(net, 1.0, kappa)
+        op = StiffnessOperator(model)
+        return model, op, stiffness_matrix(model, op.element_matrices())
+
+    return build
+
+
+def _potential(k, f, w):
+    return float(0.5 * w @ (k @ w) - f @ w)
+
+
+@pytest.mark.parametrize("target", [(1e-6, 1e11), (1e3, 1e-2)])
+def test_updated_preconditioner_converges_like_a_fresh_one(sweep, target):
+    _, op0, k0 = sweep(1e3, 1e11)
+    P0 = build_preconditioner(op0, "schwarz", k=k0, **OPTS)
+    model, op, k = sweep(*target)
+    f = assemble_load(model, op.element_matrices(), GAMMA)
+    w_d, _ = solve_direct(k.tocsc(), f, factor=factorize(k.tocsc(), coords=model.dof_coordinates()))
+    pi_d = _potential(k, f, w_d)
+
+    Q = updated_schwarz(P0, k0, k)
+    assert "patches re-factorised" in Q.info["update"]
+    assert Q.patch_solves[0] is P0.patch_solves[0] or any(a is b for a, b in zip(Q.patch_solves, P0.patch_solves))
+    w_u, i_u = solve_pcg(op, GAMMA, rtol=1e-8, precond=Q, maxiter=3000)
+    assert _potential(k, f, w_u) - pi_d <= 1e-10 * abs(pi_d)
+    _, i_stale = solve_pcg(op, GAMMA, rtol=1e-8, precond=P0, maxiter=3000)  # reused without update
+    _, i_fresh = solve_pcg(op, GAMMA, rtol=1e-8, precond=build_preconditioner(op, "schwarz", k=k, **OPTS), maxiter=3000)
+    assert i_u["iterations"] <= 1.5 * i_fresh["iterations"] + 10
+    assert i_u["iterations"] < i_stale["iterations"]
+
+
+def test_changed_dofs_are_the_inclusions(sweep):
+    m0, _, k0 = sweep(1e3, 1e11)
+    _, _, k1 = sweep(1.0, 1e11)
+    ch = changed_dofs(k0, k1)
+    inc_nodes = np.unique(m0.network.segments[m0.network.family == 1])
+    inc_dofs = np.unique(m0.dofs.node_dofs[inc_nodes])
+    inc_dofs = inc_dofs[inc_dofs >= 0]
+    assert ch.size > 0 and set(ch) <= set(inc_dofs)
+    assert changed_dofs(k0, k0).size == 0
+
+
+def test_update_refuses_other_networks_and_kinds(sweep):
+    _, op0, k0 = sweep(1e3, 1e11)
+    P0 = build_preconditioner(op0, "schwarz", k=k0, **OPTS)
+    other = build_model(voronoi(n_seeds=60, width=1.0, seed=9), 1.0, 1e-6)
+    ko = stiffness_matrix(other, StiffnessOperator(other).element_matrices())
+    with pytest.raises(InputError, match="k_new: shape"):
+        updated_schwarz(P0, k0, ko)
+    with pytest.raises(InputError, match="'jacobi'"):
+        updated_schwarz(build_preconditioner(op0, "jacobi"), k0, k0)
