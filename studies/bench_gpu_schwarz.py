@@ -154,6 +154,45 @@ def run_variant(label, P, op, k, f, pi_d, h_d, dev, sync, rtol, n_apply, maxiter
     return rec
 
 
+def sweep_update(label, P, model, k, op0, args, dev, sync, maxiter) -> dict:
+    """The next point of a μ_i sweep (μ_i/μ 1e3 → 1): update P (changed patches + coarse), PCG, Π vs direct."""
+    import dataclasses
+
+    from warpfibre.model import build_model
+    from warpfibre.solve.direct import assemble_load, assemble_stiffness
+    from warpfibre.solve.operator import StiffnessOperator
+    from warpfibre.solve.preconditioners.update import updated_schwarz
+
+    lab = f"{label}-float64 updated for mu_i/mu = 1"
+    try:
+        from warpfibre.geometry.network import BASE
+
+        net = model.network
+        base = net.family == BASE
+        net1 = dataclasses.replace(net, mu=np.where(base, np.nan, 1.0), kappa=np.where(base, np.nan, model.kappa))
+        m1 = build_model(net1, float(np.median(model.mu[base])), float(np.median(model.kappa[base])))
+        op1 = StiffnessOperator(m1, device=dev)
+        ke = op1.element_matrices()
+        k1 = assemble_stiffness(m1, ke).tocsr()
+        f1 = assemble_load(m1, ke, GAMMA)
+        ref: dict = {}
+        w_d, pi_d = direct_reference(k1, f1, ref, m1.dof_coordinates())
+        h_d = float(op1.response(op1.asarray(w_d), GAMMA)[1].sum())
+        t = time.perf_counter()
+        Q = updated_schwarz(P, k, k1)
+        sync()
+        t_up = time.perf_counter() - t
+        row = run_variant(lab, Q, op1, k1, f1, pi_d, h_d, dev, sync, args.rtol, 5, maxiter)
+        row["update_seconds"] = t_up
+        row["update_info"] = Q.info.get("update")
+        row["direct_mu1"] = ref["direct"]
+        row["setup_plus_solve_seconds"] = t_up + row["solve_seconds"]
+    except Exception as e:
+        row = {"variant": lab, "error": f"{type(e).__name__}: {str(e)[:300]}", "traceback": traceback.format_exc()[-800:]}
+    log("sweep update: " + json.dumps({k_: v for k_, v in row.items() if k_ not in ("info", "traceback")}, default=str))
+    return row
+
+
 def run_case(name, args, results, write):
     import warp as wp
 
@@ -222,6 +261,9 @@ def run_case(name, args, results, write):
             write()
             if row.get("error") is None and prec == "float32":
                 del Q
+        if args.sweep_update and label == variants[0][0]:
+            rec["variants"].append(sweep_update(label, P, model, k, op, args, dev, sync, maxiter))
+            write()
         del P
         log(f"[{name}] {label} done in {time.perf_counter() - t_case:.1f}s")
     if args.host:
@@ -290,6 +332,8 @@ def main() -> None:
     ap.add_argument("--host", action=argparse.BooleanOptionalAction, default=True,
                     help="also time the host-applied 'schwarz' (default boxes) for comparison")
     ap.add_argument("--small", action="store_true", help="small networks (a quick check of the script, CPU ok)")
+    ap.add_argument("--sweep-update", action=argparse.BooleanOptionalAction, default=True,
+                    help="after the first variant: update it for the next μ_i of a sweep and solve (setup amortised)")
     args = ap.parse_args()
     import os
 

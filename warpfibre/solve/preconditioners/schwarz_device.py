@@ -189,6 +189,7 @@ class SchwarzDevice(Preconditioner):
             flat = np.concatenate([B[p].ravel(order="F") for p in range(p0, p1)]).astype(np_t)
             self.chunks.append((int(voff[p0]), int(voff[p1] - voff[p0]), wp.array(flat, dtype=wp_t, device=device)))
             p0 = p1
+        self._voff_np, self._moff_np = voff, moff  # host copies: updated_schwarz_device finds a patch's slot
         if moff.max(initial=0) + (n_p.max(initial=0) ** 2) >= 2**31:
             raise InputError("schwarz_device: a patch inverse chunk exceeds int32 indexing")
         self.moff = wp.array(moff.astype(np.int32), dtype=wp.int32, device=device)
@@ -196,6 +197,8 @@ class SchwarzDevice(Preconditioner):
 
         # ---- coarse level
         self.phi = geo.phi
+        self.kc = geo.kc
+        self.coarse_dense_max = int(coarse_dense_max)
         self.nc = 0 if self.phi is None else int(self.phi.shape[1])
         self.coarse_on_device = True
         self.coarse_solve = None
@@ -206,17 +209,7 @@ class SchwarzDevice(Preconditioner):
             self.rc = wp.zeros(self.nc, dtype=wp.float64, device=device)
             self.yc = wp.zeros(self.nc, dtype=wp.float64, device=device)
             t3 = time.perf_counter()
-            kc = geo.kc.toarray()
-            if self.nc <= coarse_dense_max:
-                cinv = dense_inverses(sp.csr_matrix(kc), [np.arange(self.nc)])
-                s = cinv[1][0]
-                c = cinv[0][0] * s[:, None] * s[None, :]
-                self.cinv = wp.array(np.ascontiguousarray(0.5 * (c + c.T)).ravel(), dtype=wp.float64, device=device)
-            else:
-                from .schwarz import _factor
-
-                self.coarse_on_device = False
-                self.coarse_solve = _factor(geo.kc, "coarse matrix")
+            self.set_coarse_matrix(geo.kc)
             t_cinv = time.perf_counter() - t3
         self.on_device = self.coarse_on_device
         is_cpu = wp.get_device(device).is_cpu
@@ -238,6 +231,22 @@ class SchwarzDevice(Preconditioner):
             + (f", Φ nnz {self.phi.nnz}" if self.phi is not None else ""),
             "setup s": ", ".join(f"{a} {b:.3g}" for a, b in self.setup_times.items()),
         }
+
+    def set_coarse_matrix(self, kc: sp.spmatrix) -> None:
+        """Invert K_c = ΦᵀKΦ: dense on the device when n_c ≤ coarse_dense_max, else a host sparse LU."""
+        self.kc = kc
+        if self.nc <= self.coarse_dense_max:
+            cinv = dense_inverses(sp.csr_matrix(kc), [np.arange(self.nc)])
+            s = cinv[1][0]
+            c = cinv[0][0] * s[:, None] * s[None, :]
+            self.cinv = wp.array(np.ascontiguousarray(0.5 * (c + c.T)).ravel(), dtype=wp.float64, device=self.device)
+            self.coarse_on_device, self.coarse_solve = True, None
+        else:
+            from .schwarz import _factor
+
+            self.coarse_on_device = False
+            self.coarse_solve = _factor(kc, "coarse matrix")
+        self.on_device = self.coarse_on_device
 
     def apply(self, r: wp.array, z: wp.array) -> None:
         K = _kernels()

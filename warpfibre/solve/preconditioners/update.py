@@ -28,6 +28,7 @@ import scipy.sparse as sp
 
 from ...errors import InputError
 from .schwarz import Schwarz, _factor
+from .schwarz_device import SchwarzDevice, dense_inverses
 
 
 def changed_dofs(k_old: sp.spmatrix, k_new: sp.spmatrix, rtol: float = 0.0) -> np.ndarray:
@@ -43,16 +44,20 @@ def changed_dofs(k_old: sp.spmatrix, k_new: sp.spmatrix, rtol: float = 0.0) -> n
     return np.flatnonzero(np.diff(d.indptr) > 0)
 
 
-def updated_schwarz(P: Schwarz, k_old: sp.spmatrix, k_new: sp.spmatrix) -> Schwarz:
-    """A copy of host Schwarz ``P`` (built on ``k_old``) that preconditions ``k_new``.
+def updated_schwarz(P, k_old: sp.spmatrix, k_new: sp.spmatrix):
+    """A copy of Schwarz ``P`` (host ``schwarz`` or ``schwarz_device``, built on ``k_old``) for ``k_new``.
 
-    Patches containing a changed DOF are re-factorised, the coarse matrix is
-    re-formed and re-factorised on the kept Φ; the rest is shared. The copy
-    records ``setup_seconds`` of the update and ``info["update"]``.
+    Patches containing a changed DOF are re-factorised (host) or re-inverted
+    and re-uploaded (device), the coarse matrix is re-formed on the kept Φ and
+    re-inverted; the rest is shared with ``P`` (device: a patch-inverse chunk is
+    copied before it is written, so ``P`` stays valid). The copy records
+    ``setup_seconds`` of the update and ``info["update"]``.
     """
+    if isinstance(P, SchwarzDevice):
+        return _updated_device(P, k_old, k_new)
     if not isinstance(P, Schwarz) or not P.factor_patches:
         raise InputError(f"preconditioner {getattr(P, 'kind', type(P).__name__)!r}: updated_schwarz takes a host "
-                         "'schwarz' preconditioner")
+                         "'schwarz' or 'schwarz_device' preconditioner")
     t0 = time.perf_counter()
     k_new = sp.csr_matrix(k_new)
     changed = changed_dofs(sp.csr_matrix(k_old), k_new)
@@ -73,5 +78,45 @@ def updated_schwarz(P: Schwarz, k_old: sp.spmatrix, k_new: sp.spmatrix) -> Schwa
     Q.applications, Q.apply_seconds = 0, 0.0
     Q.info = dict(P.info)
     Q.info["update"] = (f"{changed.size} changed DOFs; {refactored} of {len(P.patches)} patches re-factorised; "
+                        f"coarse re-formed on the kept basis ({Q.setup_seconds:.3g} s)")
+    return Q
+
+
+def _updated_device(P: SchwarzDevice, k_old: sp.spmatrix, k_new: sp.spmatrix) -> SchwarzDevice:
+    import warp as wp
+
+    t0 = time.perf_counter()
+    k_new = sp.csr_matrix(k_new)
+    changed = changed_dofs(sp.csr_matrix(k_old), k_new)
+    mark = np.zeros(P.n, dtype=bool)
+    mark[changed] = True
+    todo = [i for i, pd in enumerate(P.patches) if mark[pd].any()]
+    Q = copy.copy(P)
+    Q.chunks = list(P.chunks)
+    if todo:
+        B, S = dense_inverses(k_new, [P.patches[i] for i in todo])
+        scale = P.scale.numpy().copy()  # on the CPU backend .numpy() is a view of P.scale
+        starts = np.array([c[0] for c in P.chunks])
+        copied: set[int] = set()
+        np_t = np.float64 if P.patch_precision == "float64" else np.float32
+        for i, b, s_ in zip(todo, B, S):
+            v0, v1 = int(P._voff_np[i]), int(P._voff_np[i + 1])
+            scale[v0:v1] = s_
+            c = int(np.searchsorted(starts, v0, side="right") - 1)
+            row0, rows, arr = Q.chunks[c]
+            if c not in copied:  # copy-on-write: P keeps its inverses
+                arr = wp.clone(arr)
+                Q.chunks[c] = (row0, rows, arr)
+                copied.add(c)
+            m0 = int(P._moff_np[i])
+            arr[m0 : m0 + b.size].assign(np.ascontiguousarray(b.ravel(order="F")).astype(np_t))
+        Q.scale = wp.array(scale, dtype=wp.float64, device=P.device)
+    if P.phi is not None and changed.size:
+        kc = (P.phi.T @ k_new @ P.phi).tocsc()
+        Q.set_coarse_matrix(0.5 * (kc + kc.T))
+    Q.setup_seconds = time.perf_counter() - t0
+    Q.applications, Q.apply_seconds = 0, 0.0
+    Q.info = dict(P.info)
+    Q.info["update"] = (f"{changed.size} changed DOFs; {len(todo)} of {len(P.patches)} patch inverses re-computed; "
                         f"coarse re-formed on the kept basis ({Q.setup_seconds:.3g} s)")
     return Q
