@@ -87,8 +87,6 @@ def test_update_refuses_other_networks_and_kinds(sweep):
 
 def test_device_update_matches_a_fresh_device_build_and_leaves_the_original(sweep):
     """Re-inverted patches + new coarse inverse = a fresh build on the new K (same Φ only differs)."""
-    import warp as wp
-
     _, op0, k0 = sweep(1e3, 1e11)
     P0 = build_preconditioner(op0, "schwarz_device", k=k0, **OPTS)
     r = op0.asarray(np.random.default_rng(1).standard_normal(op0.n))
@@ -99,12 +97,13 @@ def test_device_update_matches_a_fresh_device_build_and_leaves_the_original(swee
     Q = updated_schwarz(P0, k0, k1)
     P0.apply(r, z0)
     np.testing.assert_array_equal(z0.numpy(), before)  # the original is untouched
+    zq = op1.zeros()
+    Q.apply(r, zq)
+    assert not np.allclose(zq.numpy(), before)  # ... and the copy is not the original
     # patch level only (no coarse): updated = fresh exactly, since the patches do not depend on Φ
     Qp = updated_schwarz(build_preconditioner(op0, "schwarz_device", k=k0, coarse=None, **OPTS), k0, k1)
     Fp = build_preconditioner(op1, "schwarz_device", k=k1, coarse=None, **OPTS)
-    zq, zf = op1.zeros(), op1.zeros()
+    zf = op1.zeros()
     Qp.apply(r, zq)
     Fp.apply(r, zf)
     np.testing.assert_allclose(zq.numpy(), zf.numpy(), rtol=1e-9, atol=1e-9 * np.abs(zf.numpy()).max())
-    assert not np.allclose(zq.numpy(), before)
-    del wp

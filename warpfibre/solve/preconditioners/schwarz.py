@@ -1,4 +1,4 @@
-"""Two-level overlapping additive Schwarz with a GDSW-type coarse space (host, SciPy).
+"""Two-level overlapping additive Schwarz with a GDSW-type or GenEO-type coarse space (host, SciPy).
 
 Recipe (issue 3, measured there on Voronoi networks up to 192k DOF):
 
@@ -13,11 +13,33 @@ Recipe (issue 3, measured there on Voronoi networks up to 192k DOF):
   centre; every rotation DOF of a hinged node turns with it), extended
   discrete-harmonically into the box interiors (K_II x_I = −K_IΓ x_Γ, one
   factorisation per box). ``coarse="rbm"``: the 3 rigid modes of each patch
-  (the variant that does not scale); ``coarse=None``: one level.
+  (the variant that does not scale); ``coarse=None``: one level;
+* ``coarse="geneo"`` (adaptive spectral, GenEO-type, for networks whose
+  near-floppy modes span several patches, e.g. Mikado with fibres longer than a
+  patch): per patch i the generalized eigenproblem K_i^N v = λ D_i K_ii D_i v,
+  where K_ii = R_i K R_iᵀ is the patch (Dirichlet) matrix, K_i^N the same patch
+  with the segments that leave it cut (Neumann matrix: each cut segment's
+  diagonal block at its inside end is recovered from its off-diagonal block of
+  K through the segment's rigid-body invariance, so no element matrices are
+  needed; segments with a prescribed DOF are not cut) and D_i the multiplicity
+  partition of unity (1 / number of patches holding the DOF); the eigenvectors
+  with λ < ``geneo_tau`` (shift-invert Lanczos, ARPACK) give coarse vectors
+  R_iᵀ D_i v (K_c = ΦᵀKΦ from dense per-patch blocks, then shifted by 1e-8·diag:
+  vectors of neighbouring patches can nearly coincide in their overlap).
+  ``coarse="gdsw+geneo"``: both spaces together. ``schwarz_device`` takes
+  ``coarse="geneo"`` too (with the default ``geneo_*`` options).
 
 z = Σ_i R_iᵀ K_i⁻¹ R_i r + Φ (ΦᵀKΦ)⁻¹ Φᵀ r (symmetric, positive definite).
 Setup and apply run on the host in float64; on CUDA every apply copies r to
 the host and z back (see docs/solver.md for what that costs).
+
+Measured (studies/bench_coarse_space.py, AMD EPYC, one thread, rtol 1e-8,
+default boxes/overlap): Mikado L/l_c = 43.5, l_b/l_c = 1e-4, κ_i/κ = 1e13 needs
+584 / 775 PCG iterations with ``gdsw`` at 20.7k / 68k DOF and 43 / 52 with
+``geneo`` (coarse space 5-6 % of the DOFs, Φ dense on each patch: apply ≈ 2×
+gdsw's; setup 2.7 / 10 s, ~85 % of it the ARPACK eigensolves, vs 0.2 / 0.9 s).
+Voronoi 12k DOF: 94 (gdsw) vs 26 (geneo, but 11 % of the DOFs and 8.5 s setup):
+``gdsw`` stays the default; ``geneo`` is for long-fibre (Mikado) networks.
 """
 
 from __future__ import annotations
@@ -29,7 +51,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from scipy.sparse.csgraph import connected_components
 
-from ...errors import NetworkCannotBearShear
+from ...errors import InputError, NetworkCannotBearShear
 from ...geometry.network import BASE
 from .base import HostPreconditioner, dof_components, dof_nodes
 
@@ -69,6 +91,9 @@ def _periodic_delta(d: np.ndarray, box: np.ndarray, periodic) -> np.ndarray:
     return out
 
 
+COARSE_SHIFT = 1e-8  # relative diagonal shift of the GenEO coarse matrix (near-dependent vectors, see below)
+
+
 class Schwarz(HostPreconditioner):
     kind = "schwarz"
     factor_patches = True  # sparse-LU each patch here (SchwarzDevice inverts them densely instead)
@@ -83,8 +108,31 @@ class Schwarz(HostPreconditioner):
         overlap: float = 4.5,
         coarse: str | None = "gdsw",
         merge_length: float = 1e-2,
+        geneo_tau: float = 0.1,
+        geneo_nev: int = 32,
+        geneo_max: int = 400,
     ):
+        """Boxes, patches (factorised) and the coarse space of ``coarse`` (see the module doc).
+
+        target_dofs / boxes: free DOFs per box, or the box grid (nx, ny);
+        overlap: patch growth beyond its box, in l_c (mean base segment length);
+        coarse: ``"gdsw"`` (default), ``"geneo"``, ``"gdsw+geneo"``, ``"rbm"`` or None;
+        merge_length: segments shorter than this (in l_c) keep their nodes in one box;
+        geneo_tau: eigenvalue threshold of the GenEO eigenproblem — eigenvectors with
+        λ < geneo_tau enter the coarse space (larger: more vectors, fewer iterations);
+        geneo_nev: eigenpairs computed for the first patch (later patches start from
+        1.3 × the previous count; grown by 1.5× until λ_max ≥ geneo_tau);
+        geneo_max: at most this many eigenvectors per patch.
+        """
         super().__init__(k.shape[0])
+        if coarse not in (None, "none", "gdsw", "rbm", "geneo", "gdsw+geneo"):
+            raise InputError(f"coarse={coarse!r}: must be 'gdsw', 'geneo', 'gdsw+geneo', 'rbm' or None")
+        if coarse in ("geneo", "gdsw+geneo"):
+            if not (np.isfinite(geneo_tau) and geneo_tau > 0):
+                raise InputError(f"geneo_tau={geneo_tau!r}: must be a positive number (eigenvalue threshold)")
+            for name_, val in (("geneo_nev", geneo_nev), ("geneo_max", geneo_max)):
+                if isinstance(val, bool) or not isinstance(val, (int, np.integer)) or val < 1:
+                    raise InputError(f"{name_}={val!r}: must be a positive integer")
         t0 = time.perf_counter()
         net = model.network
         n = self.n
@@ -147,8 +195,16 @@ class Schwarz(HostPreconditioner):
         # ---- coarse space
         t_c = time.perf_counter()
         self.phi = None
-        if coarse == "gdsw" and nb > 1:
+        t_e = 0.0
+        self.geneo_counts = []
+        kc = None
+        if coarse in ("gdsw", "gdsw+geneo") and nb > 1:
             self.phi = self._gdsw(model, k, node, comp, node_box, active, lc)
+        if coarse in ("geneo", "gdsw+geneo") and len(self.patches) > 1:
+            t_e = time.perf_counter()
+            blocks = self._geneo(model, k, geneo_tau, geneo_nev, geneo_max)
+            t_e = time.perf_counter() - t_e
+            self.phi, kc = self._blocks_coarse(k, blocks, self.phi)
         elif coarse == "rbm" and nb > 1:
             r_, c_, v_, nc = [], [], [], 0
             for pd in self.patches:
@@ -158,18 +214,27 @@ class Schwarz(HostPreconditioner):
                 v_.append(u.ravel())
                 nc += u.shape[1]
             self.phi = sp.csc_matrix((np.concatenate(v_), (np.concatenate(r_), np.concatenate(c_))), shape=(n, nc))
-        elif coarse not in (None, "none", "gdsw", "rbm"):
-            raise ValueError(f"coarse={coarse!r}: must be 'gdsw', 'rbm' or None")
+        if self.phi is not None and self.phi.shape[1] == 0:
+            self.phi = None
         self.kc = None
         if self.phi is not None:
-            kc = (self.phi.T @ k @ self.phi).tocsc()
+            if kc is None:
+                kc = (self.phi.T @ k @ self.phi).tocsc()
             self.kc = 0.5 * (kc + kc.T)
+            if coarse in ("geneo", "gdsw+geneo"):
+                # eigenvectors of neighbouring patches that live in their common overlap can be
+                # (nearly) the same function (seen: scaled K_c eigenvalues down to 1e-13); a relative
+                # 1e-8 diagonal shift keeps K_c factorable and leaves those directions inert (Φc ≈ 0)
+                self.kc = (self.kc + COARSE_SHIFT * sp.diags(self.kc.diagonal())).tocsc()
             if self.factor_coarse:
                 self.coarse_solve = _factor(self.kc, "coarse matrix")
         t_c = time.perf_counter() - t_c
 
         sizes = np.array([p.size for p in self.patches])
-        self.lc, self.overlap, self.setup_times = lc, overlap, {"patches": t_p, "coarse": t_c}
+        self.lc, self.overlap = lc, overlap
+        self.setup_times = {"patches": t_p, "coarse": t_c}
+        if coarse in ("geneo", "gdsw+geneo"):
+            self.setup_times["coarse_eigensolves"] = t_e  # part of "coarse"
         self.setup_seconds = time.perf_counter() - t0
         self.info = {
             "boxes": f"{nbx} x {nby} (target {target_dofs} DOF/box)",
@@ -177,8 +242,12 @@ class Schwarz(HostPreconditioner):
             "patch factor nnz": int(sum(getattr(s, "nnz", 0) for s in self.patch_solves)),
             "coarse": f"{coarse}: {0 if self.phi is None else self.phi.shape[1]} vectors "
             f"({0 if self.phi is None else 100 * self.phi.shape[1] / n:.1f}% of DOFs)",
-            "setup s": f"patches {t_p:.3g}, coarse {t_c:.3g}",
+            "setup s": f"patches {t_p:.3g}, coarse {t_c:.3g}" + (f" (eigensolves {t_e:.3g})" if t_e else ""),
         }
+        if self.geneo_counts:
+            cnt = np.array(self.geneo_counts)
+            self.info["geneo"] = (f"tau {geneo_tau:g}: {cnt.sum()} eigenvectors, per patch mean {cnt.mean():.0f}, "
+                                  f"max {cnt.max()} (cap {geneo_max})")
 
     # ---------------------------------------------------------------- coarse
     @staticmethod
@@ -257,6 +326,161 @@ class Schwarz(HostPreconditioner):
         c = np.concatenate([phi.col] + ext_c)
         v = np.concatenate([phi.data] + ext_v)
         return sp.csc_matrix((v, (r, c)), shape=(n, nc))
+
+    @staticmethod
+    def _cut_blocks(model, k):
+        """Per cuttable segment: its end DOFs (a, b) and its diagonal blocks (E_a, E_b) recovered from K.
+
+        A segment's 6x6 matrix [[A_aa, A_ab], [A_ba, A_bb]] annihilates its rigid
+        modes, [I; T_a] (rotation about a, T_a = [[1, 0, -d_y], [0, 1, d_x], [0, 0, 1]],
+        d = x_b - x_a) and [T_b; I]; so A_aa = -A_ab T_a and A_bb = -A_ba T_b, with
+        A_ab = K[a, b] when no other segment joins the same DOFs. Segments with a
+        prescribed DOF, or sharing their DOF pair with another one, are not cuttable.
+        """
+        sd = model.dofs.segment_dofs.astype(np.int64)
+        dv = model.network.segment_vectors()
+        ok = np.all(sd >= 0, axis=1) & (sd[:, 0] != sd[:, 3])
+        lo, hi = np.minimum(sd[:, 0], sd[:, 3]), np.maximum(sd[:, 0], sd[:, 3])
+        _, inv, cnt = np.unique(lo * (k.shape[0] + 1) + hi, return_inverse=True, return_counts=True)
+        ok &= cnt[inv] == 1
+        idx = np.flatnonzero(ok)
+        ia, ib = sd[idx, :3], sd[idx, 3:]
+        aab = np.asarray(k[np.repeat(ia, 3, axis=1).ravel(), np.tile(ib, (1, 3)).ravel()]).reshape(-1, 3, 3)
+        ta = np.broadcast_to(np.eye(3), (idx.size, 3, 3)).copy()
+        tb = ta.copy()
+        ta[:, 0, 2], ta[:, 1, 2] = -dv[idx, 1], dv[idx, 0]
+        tb[:, 0, 2], tb[:, 1, 2] = dv[idx, 1], -dv[idx, 0]
+        ea = -aab @ ta
+        eb = -np.transpose(aab, (0, 2, 1)) @ tb
+        sym = lambda m: 0.5 * (m + np.transpose(m, (0, 2, 1)))  # noqa: E731
+        return ia, ib, sym(ea), sym(eb)
+
+    def _neumann(self, k, cut, pd):
+        """K_i^N of the patch ``pd``: K_pp minus the inside-end blocks of the cuttable segments leaving it."""
+        ia, ib, ea, eb = cut
+        inp = np.zeros(self.n, dtype=bool)
+        inp[pd] = True
+        loc = np.full(self.n, -1, dtype=np.int64)
+        loc[pd] = np.arange(pd.size)
+        a = k[pd][:, pd].tocoo()
+        ina, inb = inp[ia[:, 0]], inp[ib[:, 0]]
+        r_, c_, v_ = [a.row], [a.col], [a.data]
+        for m, dofs, e in ((ina & ~inb, ia, ea), (inb & ~ina, ib, eb)):
+            lo = loc[dofs[m]]
+            r_.append(np.repeat(lo, 3, axis=1).ravel())
+            c_.append(np.tile(lo, (1, 3)).ravel())
+            v_.append(-e[m].ravel())
+        return sp.coo_matrix((np.concatenate(v_), (np.concatenate(r_), np.concatenate(c_))), shape=a.shape).tocsc()
+
+    def _geneo(self, model, k, tau, nev0, nev_max):
+        """GenEO vectors R_iᵀ D_i v for K_i^N v = λ D_i K_ii D_i v, λ < tau (diagonally scaled, shift-invert)."""
+        import scipy.linalg as sla
+
+        cut = self._cut_blocks(model, k)
+        mult = np.zeros(self.n)
+        for pd in self.patches:
+            mult[pd] += 1.0
+        blocks = []
+        guess = int(nev0)
+        for i, pd in enumerate(self.patches):
+            a = k[pd][:, pd]
+            d = a.diagonal()
+            if not np.all(d > 0):
+                raise NetworkCannotBearShear("mechanism", f"patch {i} of K: a DOF has no stiffness (zero diagonal)")
+            s = 1.0 / np.sqrt(d)
+            w_ = 1.0 / mult[pd]
+            S, DS = sp.diags(s), sp.diags(w_ * s)
+            bn = (S @ self._neumann(k, cut, pd) @ S).tocsc()
+            mm = (DS @ a @ DS).tocsc()
+            bn, mm = 0.5 * (bn + bn.T), 0.5 * (mm + mm.T)
+            m = pd.size
+            cap = min(int(nev_max), m)
+            nev = min(max(guess, 1), cap)
+            while True:
+                lam = None
+                if nev < m - 1 and m > 64:
+                    v0 = np.random.default_rng(i).standard_normal(m)  # deterministic start vector
+                    try:
+                        lam, vec = spla.eigsh(bn, k=nev, M=mm, sigma=-1e-3, which="LM", v0=v0)
+                    except (spla.ArpackNoConvergence, spla.ArpackError, RuntimeError):
+                        lam = None  # fall back to the dense solver below
+                    else:
+                        o = np.argsort(lam)
+                        lam, vec = lam[o], vec[:, o]
+                if lam is None:  # small patch (or ARPACK failed): dense
+                    lam, vec = sla.eigh(bn.toarray(), mm.toarray(), subset_by_index=[0, min(nev, m) - 1])
+                if lam[-1] >= tau or nev >= cap:
+                    break
+                nev = min(cap, int(np.ceil(1.5 * nev)))
+            sel = lam < tau
+            cnt = int(sel.sum())
+            self.geneo_counts.append(cnt)
+            guess = max(int(nev0), int(1.3 * cnt) + 8)
+            if cnt:
+                blocks.append((pd, np.ascontiguousarray(vec[:, sel] * (w_ * s)[:, None])))
+        return blocks
+
+    def _blocks_coarse(self, k, blocks, phi_g):
+        """Φ = [Φ_g, X_1, X_2, ...] (X_i dense on patch i's DOFs) and K_c = ΦᵀKΦ, the X-X part by dense blocks.
+
+        Only patches whose DOFs meet K's neighbourhood of patch i couple to it;
+        each coupling is X_jᵀ (K X_i) restricted to their common rows (BLAS), much
+        cheaper than the sparse triple product on these dense-in-patch columns.
+        """
+        n = self.n
+        ng = 0 if phi_g is None else phi_g.shape[1]
+        cnt = [x.shape[1] for _, x in blocks]
+        off = ng + np.concatenate([[0], np.cumsum(cnt)]).astype(np.int64)
+        nc = int(off[-1])
+        if nc == ng:
+            return phi_g, None
+        member = sp.csr_matrix((np.ones(sum(pd.size for pd, _ in blocks)),
+                                (np.concatenate([pd for pd, _ in blocks]),
+                                 np.repeat(np.arange(len(blocks)), [pd.size for pd, _ in blocks]))),
+                               shape=(n, len(blocks)))
+        kcsc = sp.csc_matrix(k)
+        kphi_g = None if phi_g is None else (k @ phi_g).tocsr()
+        r_, c_, v_ = [], [], []
+
+        def put(rows_off, cols_off, blk):
+            ii, jj = np.nonzero(blk)
+            r_.append(rows_off[ii] if isinstance(rows_off, np.ndarray) else rows_off + ii)
+            c_.append(cols_off + jj)
+            v_.append(blk[ii, jj])
+
+        for i, (pd, x) in enumerate(blocks):
+            kp = kcsc[:, pd]
+            ext = np.unique(kp.indices)
+            y = kp[ext] @ x  # (|ext|, c_i): K X_i on the rows it reaches
+            for j in np.unique(member[ext].indices):
+                if j < i:
+                    continue
+                pj, xj = blocks[j]
+                _, ie, ij = np.intersect1d(ext, pj, assume_unique=True, return_indices=True)
+                blk = xj[ij].T @ y[ie]  # (c_j, c_i)
+                put(off[j], off[i], blk)
+                if j != i:
+                    put(off[i], off[j], blk.T)
+            if kphi_g is not None:
+                g = kphi_g[pd]  # (|p_i|, n_g) sparse: (K Φ_g) on patch i
+                blk = np.asarray(g.T @ x)  # (n_g, c_i)
+                put(0, off[i], blk)
+                put(off[i], 0, blk.T)
+        phi_e = sp.csc_matrix((np.concatenate([x.ravel() for _, x in blocks]),
+                               (np.concatenate([np.repeat(pd, x.shape[1]) for pd, x in blocks]),
+                                np.concatenate([np.tile(np.arange(off[b], off[b + 1]), pd.size)
+                                                for b, (pd, _) in enumerate(blocks)]))), shape=(n, nc))
+        if phi_g is not None:
+            kgg = (phi_g.T @ kphi_g).tocoo()
+            r_.append(kgg.row)
+            c_.append(kgg.col)
+            v_.append(kgg.data)
+            pg = phi_g.tocoo()
+            phi = (phi_e + sp.csc_matrix((pg.data, (pg.row, pg.col)), shape=(n, nc))).tocsc()
+        else:
+            phi = phi_e
+        kc = sp.coo_matrix((np.concatenate(v_), (np.concatenate(r_), np.concatenate(c_))), shape=(nc, nc)).tocsc()
+        return phi, kc
 
     # ----------------------------------------------------------------- apply
     def solve(self, r: np.ndarray) -> np.ndarray:
