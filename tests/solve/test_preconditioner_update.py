@@ -43,11 +43,12 @@ def _potential(k, f, w):
     return float(0.5 * w @ (k @ w) - f @ w)
 
 
-@pytest.mark.parametrize("kind,target", [("schwarz", (1e-6, 1e11)), ("schwarz", (1e3, 1e-2)),
-                                         ("schwarz_device", (1e-6, 1e11))])
-def test_updated_preconditioner_converges_like_a_fresh_one(sweep, kind, target):
+@pytest.mark.parametrize("kind,coarse,target", [("schwarz", "gdsw", (1e-6, 1e11)), ("schwarz", "gdsw", (1e3, 1e-2)),
+                                                ("schwarz_device", "gdsw", (1e-6, 1e11)),
+                                                ("schwarz", "geneo", (1e-6, 1e11))])
+def test_updated_preconditioner_converges_like_a_fresh_one(sweep, kind, coarse, target):
     _, op0, k0 = sweep(1e3, 1e11)
-    P0 = build_preconditioner(op0, kind, k=k0, **OPTS)
+    P0 = build_preconditioner(op0, kind, k=k0, coarse=coarse, **OPTS)
     model, op, k = sweep(*target)
     f = assemble_load(model, op.element_matrices(), GAMMA)
     w_d, _ = solve_direct(k.tocsc(), f, factor=factorize(k.tocsc(), coords=model.dof_coordinates()))
@@ -58,7 +59,8 @@ def test_updated_preconditioner_converges_like_a_fresh_one(sweep, kind, target):
     w_u, i_u = solve_pcg(op, GAMMA, rtol=1e-8, precond=Q, maxiter=3000)
     assert _potential(k, f, w_u) - pi_d <= 1e-10 * abs(pi_d)
     _, i_stale = solve_pcg(op, GAMMA, rtol=1e-8, precond=P0, maxiter=3000)  # reused without update
-    _, i_fresh = solve_pcg(op, GAMMA, rtol=1e-8, precond=build_preconditioner(op, kind, k=k, **OPTS), maxiter=3000)
+    fresh = build_preconditioner(op, kind, k=k, coarse=coarse, **OPTS)
+    _, i_fresh = solve_pcg(op, GAMMA, rtol=1e-8, precond=fresh, maxiter=3000)
     assert i_u["iterations"] <= 1.5 * i_fresh["iterations"] + 10
     assert i_u["iterations"] < i_stale["iterations"]
 

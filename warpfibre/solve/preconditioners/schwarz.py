@@ -217,6 +217,8 @@ class Schwarz(HostPreconditioner):
         if self.phi is not None and self.phi.shape[1] == 0:
             self.phi = None
         self.kc = None
+        # relative diagonal shift of K_c (GenEO only, see below); updated_schwarz re-applies it
+        self.coarse_shift = COARSE_SHIFT if coarse in ("geneo", "gdsw+geneo") else 0.0
         if self.phi is not None:
             if kc is None:
                 kc = (self.phi.T @ k @ self.phi).tocsc()
@@ -225,7 +227,7 @@ class Schwarz(HostPreconditioner):
                 # eigenvectors of neighbouring patches that live in their common overlap can be
                 # (nearly) the same function (seen: scaled K_c eigenvalues down to 1e-13); a relative
                 # 1e-8 diagonal shift keeps K_c factorable and leaves those directions inert (Φc ≈ 0)
-                self.kc = (self.kc + COARSE_SHIFT * sp.diags(self.kc.diagonal())).tocsc()
+                self.kc = (self.kc + self.coarse_shift * sp.diags(self.kc.diagonal())).tocsc()
             if self.factor_coarse:
                 self.coarse_solve = _factor(self.kc, "coarse matrix")
         t_c = time.perf_counter() - t_c

@@ -198,6 +198,7 @@ class SchwarzDevice(Preconditioner):
         # ---- coarse level
         self.phi = geo.phi
         self.kc = geo.kc
+        self.coarse_shift = geo.coarse_shift
         self.coarse_dense_max = int(coarse_dense_max)
         self.nc = 0 if self.phi is None else int(self.phi.shape[1])
         self.coarse_on_device = True

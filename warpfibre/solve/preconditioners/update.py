@@ -44,6 +44,14 @@ def changed_dofs(k_old: sp.spmatrix, k_new: sp.spmatrix, rtol: float = 0.0) -> n
     return np.flatnonzero(np.diff(d.indptr) > 0)
 
 
+def _coarse_matrix(P, k_new: sp.csr_matrix) -> sp.csc_matrix:
+    """ΦᵀK_newΦ, symmetrised, with the preconditioner's own diagonal shift (GenEO: 1e-8 relative)."""
+    kc = (P.phi.T @ k_new @ P.phi).tocsc()
+    kc = 0.5 * (kc + kc.T)
+    shift = getattr(P, "coarse_shift", 0.0)
+    return (kc + shift * sp.diags(kc.diagonal())).tocsc() if shift else kc.tocsc()
+
+
 def updated_schwarz(P, k_old: sp.spmatrix, k_new: sp.spmatrix):
     """A copy of Schwarz ``P`` (host ``schwarz`` or ``schwarz_device``, built on ``k_old``) for ``k_new``.
 
@@ -71,8 +79,7 @@ def updated_schwarz(P, k_old: sp.spmatrix, k_new: sp.spmatrix):
             Q.patch_solves[i] = _factor(k_new[pd][:, pd], f"patch {i} of the updated K")
             refactored += 1
     if P.phi is not None and changed.size:
-        kc = (P.phi.T @ k_new @ P.phi).tocsc()
-        Q.kc = 0.5 * (kc + kc.T)
+        Q.kc = _coarse_matrix(P, k_new)
         Q.coarse_solve = _factor(Q.kc, "updated coarse matrix")
     Q.setup_seconds = time.perf_counter() - t0
     Q.applications, Q.apply_seconds = 0, 0.0
@@ -112,8 +119,7 @@ def _updated_device(P: SchwarzDevice, k_old: sp.spmatrix, k_new: sp.spmatrix) ->
             arr[m0 : m0 + b.size].assign(np.ascontiguousarray(b.ravel(order="F")).astype(np_t))
         Q.scale = wp.array(scale, dtype=wp.float64, device=P.device)
     if P.phi is not None and changed.size:
-        kc = (P.phi.T @ k_new @ P.phi).tocsc()
-        Q.set_coarse_matrix(0.5 * (kc + kc.T))
+        Q.set_coarse_matrix(_coarse_matrix(P, k_new))
     Q.setup_seconds = time.perf_counter() - t0
     Q.applications, Q.apply_seconds = 0, 0.0
     Q.info = dict(P.info)

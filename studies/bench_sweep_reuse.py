@@ -1,0 +1,152 @@
+"""What a μ_i / κ_i sweep of one realisation can reuse, measured (not a test).
+
+    python studies/bench_sweep_reuse.py --out DIR            # CPU: direct analysis + Schwarz update
+    python studies/bench_sweep_reuse.py --small --out DIR    # quick check
+
+1. Direct: CHOLMOD (if installed) ``analyze`` vs numeric factorisation on a
+   paper-scale Voronoi (300k DOF) and Mikado (293k DOF) composite — the part a
+   :class:`~warpfibre.solve.direct.SymbolicCache` saves at every later point.
+2. PCG: host Schwarz built at μ_i/μ = 10³ (κ_i/κ = 10¹¹ Voronoi, 10¹³ Mikado),
+   then for other (μ_i, κ_i): iterations with a fresh P, the stale P and
+   :func:`~warpfibre.solve.preconditioners.update.updated_schwarz`, with
+   update vs setup seconds.
+
+Writes ``bench_sweep_reuse.json`` / ``.md`` to --out; names the CPU.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from _bench import cpu_model
+
+TARGETS = [(1e4, None), (1.0, None), (1e-3, None), (1e-6, None), (1e3, 1e6), (1e3, 1.0), (1e3, 1e-2)]
+
+
+def composite(kind: str, scale: str, seed: int = 1):
+    from warpfibre.geometry import mikado, n_fibres_for, network_stats, voronoi
+
+    if kind == "voronoi":
+        n = {"paper": 50_000, "pcg": 2_000, "small": 500}[scale]
+        base = voronoi(n_seeds=n, width=1.0, seed=seed)
+        lc = network_stats(base).l_c
+        lbr, kr, li = 1e-3, 1e11, min((180.0 if scale == "paper" else 30.0) * lc, 0.45)
+    else:
+        wl = {"paper": 8.3, "pcg": 2.2, "small": 2.2}[scale]
+        base = mikado(n_fibres_for(43.5 if scale != "small" else 15.0, wl), length=1.0, width=wl, seed=seed)
+        lc = network_stats(base).l_c
+        lbr, kr, li = 1e-4, 1e13, min((180.0 if scale == "paper" else 43.0) * lc, 0.45 * wl)
+    kappa = (lbr * lc) ** 2
+    return base.with_inclusion(length=li, angle=np.pi / 4, mu=1e3, kappa=kr * kappa), kappa, kr
+
+
+def model_for(comp, kappa, mu_ratio, kappa_ratio):
+    from warpfibre.model import build_model
+    from warpfibre.solve.operator import StiffnessOperator
+    from warpfibre.solve.preconditioners.base import stiffness_matrix
+
+    fam = comp.family == 1
+    net = dataclasses.replace(comp, mu=np.where(fam, mu_ratio, np.nan), kappa=np.where(fam, kappa_ratio * kappa, np.nan))
+    m = build_model(net, 1.0, kappa)
+    op = StiffnessOperator(m)
+    return m, op, stiffness_matrix(m, op.element_matrices())
+
+
+def direct_split(kind: str, scale: str) -> dict:
+    from warpfibre.solve.direct import HAVE_CHOLMOD
+
+    if not HAVE_CHOLMOD:
+        return {"case": kind, "error": "CHOLMOD not installed"}
+    from sksparse.cholmod import analyze
+
+    comp, kappa, kr = composite(kind, scale)
+    _, _, k = model_for(comp, kappa, 1e3, kr)
+    k = k.tocsc()
+    t = time.perf_counter()
+    sym = analyze(k)
+    ta = time.perf_counter() - t
+    t = time.perf_counter()
+    sym.cholesky(k)
+    tn = time.perf_counter() - t
+    return {"case": kind, "n_dof": k.shape[0], "analyse_seconds": ta, "numeric_seconds": tn,
+            "saved_fraction": ta / (ta + tn)}
+
+
+def pcg_reuse(kind: str, scale: str) -> dict:
+    from warpfibre.solve.pcg import solve_pcg
+    from warpfibre.solve.preconditioners import build_preconditioner
+    from warpfibre.solve.preconditioners.update import updated_schwarz
+
+    opts = dict(target_dofs=300, overlap=3.0)
+    comp, kappa, kr = composite(kind, scale)
+    m0, op0, k0 = model_for(comp, kappa, 1e3, kr)
+    t = time.perf_counter()
+    P0 = build_preconditioner(op0, "schwarz", k=k0, **opts)
+    t_setup = time.perf_counter() - t
+    rows = []
+    for mu_r, k_r in TARGETS:
+        k_r = kr if k_r is None else k_r
+        m, op, k = model_for(comp, kappa, mu_r, k_r)
+        t = time.perf_counter()
+        Pf = build_preconditioner(op, "schwarz", k=k, **opts)
+        t_fresh = time.perf_counter() - t
+        t = time.perf_counter()
+        Q = updated_schwarz(P0, k0, k)
+        t_up = time.perf_counter() - t
+        its = {}
+        for label, P in (("fresh", Pf), ("stale", P0), ("updated", Q)):
+            _, info = solve_pcg(op, 1e-5, rtol=1e-8, precond=P, maxiter=5000)
+            its[label] = info["iterations"]
+        rows.append(dict(mu_ratio=mu_r, kappa_ratio=k_r, iterations=its, update_seconds=t_up,
+                         fresh_setup_seconds=t_fresh, update=Q.info["update"]))
+        print(kind, rows[-1], flush=True)
+    return {"case": kind, "n_dof": m0.n_dof, "setup_seconds": t_setup, "rows": rows}
+
+
+def to_markdown(meta, direct, pcg) -> str:
+    out = [f"CPU: {meta['cpu']}; BLAS/OMP threads as launched", ""]
+    out.append("| case | DOF | CHOLMOD analyse s | numeric s | saved per later point |")
+    out.append("|---|---|---|---|---|")
+    for d in direct:
+        if "error" in d:
+            out.append(f"| {d['case']} | | {d['error']} | | |")
+        else:
+            out.append(f"| {d['case']} | {d['n_dof']} | {d['analyse_seconds']:.2f} | {d['numeric_seconds']:.2f} | "
+                       f"{100 * d['saved_fraction']:.0f} % |")
+    out += ["", "| case | DOF | target μ_i/μ | κ_i/κ | fresh | stale | updated | update s | fresh setup s |",
+            "|---|---|---|---|---|---|---|---|---|"]
+    for p in pcg:
+        for r in p["rows"]:
+            it = r["iterations"]
+            out.append(f"| {p['case']} | {p['n_dof']} | {r['mu_ratio']:g} | {r['kappa_ratio']:g} | {it['fresh']} | "
+                       f"{it['stale']} | {it['updated']} | {r['update_seconds']:.3f} | {r['fresh_setup_seconds']:.3f} |")
+    return "\n".join(out) + "\n"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default="out/bench_sweep_reuse")
+    ap.add_argument("--small", action="store_true")
+    args = ap.parse_args()
+    from warpfibre.solve.operator import init_warp
+
+    init_warp()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    meta = {"cpu": cpu_model(), "small": args.small}
+    direct = [direct_split(k, "small" if args.small else "paper") for k in ("voronoi", "mikado")]
+    pcg = [pcg_reuse(k, "small" if args.small else "pcg") for k in ("voronoi", "mikado")]
+    (out / "bench_sweep_reuse.json").write_text(json.dumps({"meta": meta, "direct": direct, "pcg": pcg}, indent=1))
+    md = to_markdown(meta, direct, pcg)
+    (out / "bench_sweep_reuse.md").write_text(md)
+    print(md)
+
+
+if __name__ == "__main__":
+    main()

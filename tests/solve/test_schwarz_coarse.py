@@ -1,0 +1,138 @@
+"""Schwarz coarse spaces: the adaptive spectral (GenEO-type) one against GDSW on small hard networks.
+
+* the Neumann patch matrices recovered from the assembled K (rigid-body
+  invariance of each cut segment) equal the ones assembled from the element
+  matrices;
+* ``coarse="geneo"`` reaches the direct Π within 1e-10·|Π| on a welded Mikado
+  composite (L/l_c = 20, l_b/l_c = 1e-4, κ_i/κ = 1e13) and on a Voronoi one,
+  and needs far fewer PCG iterations than ``gdsw`` on the Mikado (measured
+  there: 34 vs 466 at rtol 1e-8); it also works under ``schwarz_device``;
+* bad options are refused with an error naming the option and its value.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from warpfibre.errors import InputError
+from warpfibre.model.network_model import build_model
+from warpfibre.solve.pcg import solve_pcg
+from warpfibre.solve.preconditioners import build_preconditioner
+from warpfibre.solve.preconditioners.schwarz import Schwarz
+
+from test_hard_cases import GAMMA, potential, reference
+
+OPTS = {"target_dofs": 600}
+
+
+def _composite(kind: str):
+    from warpfibre.geometry import mikado, n_fibres_for, network_stats, voronoi
+
+    mu = 1.0
+    if kind == "mikado":  # the bench's Mikado recipe at L/l_c = 20 (≈ 4.1k DOF)
+        base = mikado(n_fibres_for(20.0, 2.2), length=1.0, width=2.2, seed=1)
+        lbr, k_ratio = 1e-4, 1e13
+    else:  # Voronoi, 600 seeds (≈ 3.6k DOF)
+        base = voronoi(n_seeds=600, width=1.0, seed=1)
+        lbr, k_ratio = 1e-3, 1e11
+    lc = network_stats(base).l_c
+    kappa = mu * (lbr * lc) ** 2
+    comp = base.with_inclusion(length=min(180.0 * lc, 0.45 * base.width), angle=np.pi / 4, mu=1e3 * mu,
+                               kappa=k_ratio * kappa)
+    return build_model(comp, mu, kappa)
+
+
+@pytest.fixture(scope="module")
+def refs():
+    cache = {}
+
+    def get(kind):
+        if kind not in cache:
+            model = _composite(kind)
+            cache[kind] = (model,) + reference(model)
+        return cache[kind]
+
+    return get
+
+
+def _pcg(op, k, f, pi_d, P):
+    w, info = solve_pcg(op, GAMMA, rtol=1e-8, precond=P, maxiter=3000)
+    pi = potential(k, f, w)
+    assert np.isfinite(pi)
+    return info["iterations"], (pi - pi_d) / abs(pi_d)
+
+
+def test_neumann_from_assembled_k(refs):
+    """K_i^N from K alone = the same patch assembled from the segments inside it (element matrices)."""
+    model, op, k, *_ = refs("mikado")
+    P = Schwarz(model, sp.csr_matrix(k), coarse=None, **OPTS)
+    ke = op.element_matrices()
+    sd = model.dofs.segment_dofs.astype(np.int64)
+    cut = P._cut_blocks(model, sp.csr_matrix(k))
+    assert cut[0].shape[0] > 0.9 * model.n_segments  # nearly every segment is cuttable
+    for pd in P.patches[:3]:
+        inp = np.zeros(model.n_dof, dtype=bool)
+        inp[pd] = True
+        inside = np.all((sd < 0) | inp[np.maximum(sd, 0)], axis=1)
+        loc = np.full(model.n_dof, -1)
+        loc[pd] = np.arange(pd.size)
+        ls = np.where(sd[inside] >= 0, loc[np.maximum(sd[inside], 0)], -1)
+        e = ke[inside]
+        rows = np.broadcast_to(ls[:, :, None], e.shape)
+        cols = np.broadcast_to(ls[:, None, :], e.shape)
+        keep = (rows >= 0) & (cols >= 0)
+        ref = sp.coo_matrix((e[keep], (rows[keep], cols[keep])), shape=(pd.size, pd.size)).toarray()
+        got = P._neumann(sp.csr_matrix(k), cut, pd).toarray()
+        assert np.abs(got - ref).max() <= 1e-12 * np.abs(ref).max()
+        assert np.abs(got - k[pd][:, pd].toarray()).max() > 1e-3 * np.abs(ref).max()  # something was cut
+
+
+def test_geneo_beats_gdsw_on_mikado(refs):
+    model, op, k, f, _, pi_d = refs("mikado")
+    it_g, gap_g = _pcg(op, k, f, pi_d, build_preconditioner(op, "schwarz", k=k, coarse="gdsw", **OPTS))
+    P = build_preconditioner(op, "schwarz", k=k, coarse="geneo", **OPTS)
+    it_e, gap_e = _pcg(op, k, f, pi_d, P)
+    assert gap_e <= 1e-10 and gap_g <= 1e-10
+    assert it_e * 4 < it_g, (it_e, it_g)  # measured 34 vs 466
+    assert it_e < 100
+    assert "geneo" in P.info and P.setup_times["coarse_eigensolves"] > 0
+    assert sum(P.geneo_counts) == P.phi.shape[1]
+
+
+def test_geneo_converges_on_voronoi(refs):
+    model, op, k, f, _, pi_d = refs("voronoi")
+    it, gap = _pcg(op, k, f, pi_d, build_preconditioner(op, "schwarz", k=k, coarse="geneo", **OPTS))
+    assert gap <= 1e-10
+    assert it < 100  # measured 24 (gdsw: 110)
+
+
+def test_gdsw_plus_geneo_and_device(refs):
+    model, op, k, f, _, pi_d = refs("mikado")
+    it, gap = _pcg(op, k, f, pi_d, build_preconditioner(op, "schwarz", k=k, coarse="gdsw+geneo", **OPTS))
+    assert gap <= 1e-10 and it < 100
+    Pd = build_preconditioner(op, "schwarz_device", k=k, coarse="geneo", **OPTS)
+    assert Pd.nc > 0 and Pd.coarse_on_device
+    it_d, gap_d = _pcg(op, k, f, pi_d, Pd)
+    assert gap_d <= 1e-10 and it_d < 100
+
+
+@pytest.mark.parametrize(
+    "opts, words",
+    [
+        ({"coarse": "genoe"}, ["coarse", "'genoe'"]),
+        ({"coarse": "geneo", "geneo_tau": -0.1}, ["geneo_tau", "-0.1"]),
+        ({"coarse": "geneo", "geneo_tau": float("nan")}, ["geneo_tau", "nan"]),
+        ({"coarse": "geneo", "geneo_nev": 0}, ["geneo_nev", "0"]),
+        ({"coarse": "gdsw+geneo", "geneo_max": 2.5}, ["geneo_max", "2.5"]),
+    ],
+)
+def test_bad_options(opts, words):
+    from test_hard_cases import case
+
+    model = case("mikado_welded_incl")
+    with pytest.raises(InputError) as e:
+        build_preconditioner(model, "schwarz", **opts)
+    for w in words:
+        assert w in str(e.value)
