@@ -136,3 +136,16 @@ def test_bad_options(opts, words):
         build_preconditioner(model, "schwarz", **opts)
     for w in words:
         assert w in str(e.value)
+
+
+def test_auto_picks_geneo_for_mikado_and_gdsw_for_voronoi():
+    from warpfibre.solve.preconditioners import auto_coarse
+
+    assert auto_coarse(_composite("mikado")) == "geneo"
+    assert auto_coarse(_composite("voronoi")) == "gdsw"
+
+
+def test_unknown_preconditioner_option_is_named():
+    model = _composite("voronoi")
+    with pytest.raises(InputError, match="unknown option 'geneo_tua'"):
+        build_preconditioner(model, "schwarz", geneo_tua=0.1)

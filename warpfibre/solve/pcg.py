@@ -303,7 +303,7 @@ def solve_pcg(
 
     rtol: relative energy error, (H(w) − H*) / min(H, |Π|) (see module doc).
     preconditioner: ``auto`` (= ``schwarz`` on the CPU, ``schwarz_device`` on
-    CUDA), ``none``, ``jacobi``, ``block_jacobi``, ``schwarz``,
+    CUDA; GenEO coarse space for Mikado, GDSW otherwise), ``none``, ``jacobi``, ``block_jacobi``, ``schwarz``,
     ``schwarz_device``, ``amg``; ``precond``: a prebuilt one
     (:func:`~warpfibre.solve.preconditioners.build_preconditioner`), reused
     across a sweep; precond_options: passed to the builder.

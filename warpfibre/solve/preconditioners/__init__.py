@@ -9,7 +9,8 @@ operator's device), ``schwarz`` (two-level overlapping additive Schwarz, GDSW
 coarse space; host SciPy), ``schwarz_device`` (the same two-level Schwarz with
 dense patch and coarse inverses applied by Warp kernels on the device) and
 ``amg`` (pyamg smoothed aggregation; host). ``auto`` = ``schwarz`` on the CPU,
-``schwarz_device`` on CUDA (the only ones robust on the hard cases, docs/solver.md).
+``schwarz_device`` on CUDA (the only ones robust on the hard cases, docs/solver.md), with the
+GenEO coarse space for Mikado networks and GDSW otherwise (:func:`auto_coarse`).
 """
 
 from __future__ import annotations
@@ -23,6 +24,12 @@ from .schwarz_device import SchwarzDevice
 
 KINDS = {"none": Preconditioner, "jacobi": Jacobi, "block_jacobi": BlockJacobi, "schwarz": Schwarz,
          "schwarz_device": SchwarzDevice, "amg": AMG}
+
+
+def auto_coarse(model) -> str:
+    """``geneo`` for Mikado networks (fibres longer than the patches: 584 → 43 iterations at 20.7k DOF,
+    setup + solve 3.3 vs 4.3 s on the CPU), ``gdsw`` otherwise (Voronoi: GenEO's setup does not pay)."""
+    return "geneo" if model.network.meta.get("generator") == "mikado" else "gdsw"
 
 
 def auto_kind(device: str | None) -> str:
@@ -52,6 +59,8 @@ def build_preconditioner(op_or_model, kind: str = "auto", k=None, device: str | 
         device = device or "cpu"
     if kind == "auto":
         kind = auto_kind(device)
+        if "coarse" not in options:
+            options = dict(options, coarse=auto_coarse(model))
     if kind not in KINDS:
         raise InputError(f"preconditioner={kind!r}: must be one of auto, {', '.join(KINDS)}")
     if k is None:
@@ -62,10 +71,16 @@ def build_preconditioner(op_or_model, kind: str = "auto", k=None, device: str | 
         if options:
             raise InputError(f"preconditioner {kind!r} takes no options, got {sorted(options)}")
         return KINDS[kind](model, k, device=device)
-    if kind == "schwarz_device":
-        return SchwarzDevice(model, k, device=device, **options)
-    return KINDS[kind](model, k, **options)
+    try:
+        if kind == "schwarz_device":
+            return SchwarzDevice(model, k, device=device, **options)
+        return KINDS[kind](model, k, **options)
+    except TypeError as e:  # an unknown keyword: name it, not a Python signature error
+        if "unexpected keyword" not in str(e):
+            raise
+        bad = str(e).split("'")[1] if "'" in str(e) else str(e)
+        raise InputError(f"preconditioner {kind!r}: unknown option {bad!r} (given: {sorted(options)})") from None
 
 
 __all__ = ["build_preconditioner", "Preconditioner", "HostPreconditioner", "Jacobi", "BlockJacobi", "Schwarz", "SchwarzDevice", "AMG",
-           "KINDS", "auto_kind"]
+           "KINDS", "auto_kind", "auto_coarse"]

@@ -112,7 +112,11 @@ def _csr_arrays(m: sp.spmatrix, device) -> tuple:
 
 
 class SchwarzDevice(Preconditioner):
-    """Two-level additive Schwarz (GDSW) applied by Warp kernels on ``device`` (see module doc)."""
+    """Two-level additive Schwarz (GDSW or GenEO coarse space) applied by Warp kernels on ``device``.
+
+    Options as the module doc says; ``coarse_options`` (``geneo_tau``,
+    ``geneo_nev``, ``geneo_max``) go to the host Schwarz that builds the coarse space.
+    """
 
     kind = "schwarz_device"
 
@@ -130,6 +134,7 @@ class SchwarzDevice(Preconditioner):
         patch_precision: str = "float64",
         coarse_dense_max: int = 8192,
         max_bytes: float | None = None,
+        **coarse_options,
     ):
         super().__init__(k.shape[0])
         if patch_precision not in ("float64", "float32"):
@@ -146,7 +151,7 @@ class SchwarzDevice(Preconditioner):
             factor_coarse = False
 
         geo = _Geometry(model, k, target_dofs=target_dofs, boxes=boxes, overlap=overlap, coarse=coarse,
-                        merge_length=merge_length)
+                        merge_length=merge_length, **coarse_options)  # geneo_tau, geneo_nev, geneo_max
         t_geo = time.perf_counter() - t0
         self.device = device
         self.patches = geo.patches
