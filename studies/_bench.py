@@ -31,3 +31,37 @@ def median_time(fn, repeat: int, sync=lambda: None) -> float:
         sync()
         ts.append(time.perf_counter() - t)
     return float(np.median(ts))
+
+
+def run_cases(cases: str, run_case, args, out: Path, stem: str, meta: dict, to_markdown, log=print) -> list:
+    """Run ``run_case(name, args, results, write)`` for each comma-separated case, never losing a record.
+
+    ``write()`` saves ``<stem>.json`` (always) and ``<stem>.md`` (``to_markdown(meta, results)``; a
+    failure there is logged, the JSON is kept) under ``out``; it is called after every case, and
+    ``run_case`` may call it after every variant. A case that raises is recorded with its traceback.
+    """
+    import json
+    import time
+    import traceback
+
+    results: list = []
+
+    def write():
+        (out / f"{stem}.json").write_text(json.dumps({"meta": meta, "results": results}, indent=1, default=str))
+        try:
+            (out / f"{stem}.md").write_text(to_markdown(meta, results))
+        except Exception as e:  # a half-filled record must not lose the JSON
+            log(f"markdown failed: {e}")
+
+    t0 = time.perf_counter()
+    for case in cases.split(","):
+        try:
+            run_case(case.strip(), args, results, write)
+        except Exception as e:
+            results.append({"case": case, "error": f"{type(e).__name__}: {str(e)[:300]}",
+                            "traceback": traceback.format_exc()[-1500:]})
+            log(f"[{case}] failed: {e}")
+        write()
+        log(f"[{case}] finished at {time.perf_counter() - t0:.0f}s")
+    log(f"wrote {out / (stem + '.md')}")
+    return results

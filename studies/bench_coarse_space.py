@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from _bench import cpu_model, median_time
+from _bench import cpu_model, median_time, run_cases
 
 GAMMA = 1e-5
 ALL_VARIANTS = {
@@ -186,27 +186,7 @@ def main() -> None:
     out.mkdir(parents=True, exist_ok=True)
     meta = {"cpu": cpu_model(), "threads": os.environ.get("OMP_NUM_THREADS", "unset"), "rtol": 1e-8,
             "warp": wp.config.version, "argv": sys.argv[1:]}
-    results: list = []
-
-    def write():
-        (out / "bench_coarse_space.json").write_text(json.dumps({"meta": meta, "results": results}, indent=1,
-                                                                default=str))
-        try:
-            (out / "bench_coarse_space.md").write_text(to_markdown(meta, results))
-        except Exception as e:  # a half-filled record must not lose the JSON
-            log(f"markdown failed: {e}")
-
-    t0 = time.perf_counter()
-    for case in args.cases.split(","):
-        try:
-            run_case(case.strip(), args, results, write)
-        except Exception as e:
-            results.append({"case": case, "error": f"{type(e).__name__}: {str(e)[:300]}",
-                            "traceback": traceback.format_exc()[-1500:]})
-            log(f"[{case}] failed: {e}")
-        write()
-        log(f"[{case}] finished at {time.perf_counter() - t0:.0f}s")
-    log(f"wrote {out / 'bench_coarse_space.md'}")
+    run_cases(args.cases, run_case, args, out, "bench_coarse_space", meta, to_markdown, log)
 
 
 if __name__ == "__main__":

@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from _bench import cpu_model, median_time
+from _bench import cpu_model, median_time, run_cases
 
 GAMMA = 1e-5
 # (label, options) of the schwarz_device variants; the memory/bandwidth knob is the patch size
@@ -352,27 +352,7 @@ def main() -> None:
     meta = {"device": args.device, "device_name": wp.get_device(args.device).name, "cpu": cpu_model(),
             "cpu_count": os.cpu_count(), "rtol": args.rtol, "warp": wp.config.version, "argv": sys.argv[1:],
             "small": args.small}
-    results: list = []
-
-    def write():
-        (out / "bench_gpu_schwarz.json").write_text(json.dumps({"meta": meta, "results": results}, indent=1,
-                                                               default=str))
-        try:
-            (out / "bench_gpu_schwarz.md").write_text(to_markdown(meta, results))
-        except Exception as e:  # a half-filled record must not lose the JSON
-            log(f"markdown failed: {e}")
-
-    t0 = time.perf_counter()
-    for case in args.cases.split(","):
-        try:
-            run_case(case.strip(), args, results, write)
-        except Exception as e:
-            results.append({"case": case, "error": f"{type(e).__name__}: {str(e)[:300]}",
-                            "traceback": traceback.format_exc()[-1500:]})
-            log(f"[{case}] failed: {e}")
-        write()
-        log(f"[{case}] finished at {time.perf_counter() - t0:.0f}s")
-    log(f"wrote {out / 'bench_gpu_schwarz.md'}")
+    run_cases(args.cases, run_case, args, out, "bench_gpu_schwarz", meta, to_markdown, log)
 
 
 if __name__ == "__main__":
