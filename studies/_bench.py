@@ -33,6 +33,15 @@ def median_time(fn, repeat: int, sync=lambda: None) -> float:
     return float(np.median(ts))
 
 
+def fmt(v, spec: str = ".3g") -> str:
+    """A table cell: '-' for None, floats with ``spec``, anything else as str."""
+    if v is None:
+        return "-"
+    if isinstance(v, float):
+        return format(v, spec)
+    return str(v)
+
+
 def run_cases(cases: str, run_case, args, out: Path, stem: str, meta: dict, to_markdown, log=print) -> list:
     """Run ``run_case(name, args, results, write)`` for each comma-separated case, never losing a record.
 

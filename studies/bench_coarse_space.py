@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from _bench import cpu_model, median_time, run_cases
+from _bench import cpu_model, fmt, median_time, run_cases
 
 GAMMA = 1e-5
 ALL_VARIANTS = {
@@ -126,14 +126,6 @@ def run_case(name, args, results, write):
         log(f"[{name}] {label}: " + json.dumps({k_: v for k_, v in row.items() if k_ not in ("info", "traceback")},
                                                default=str))
         write()
-
-
-def fmt(v, spec=".3g"):
-    if v is None:
-        return "-"
-    if isinstance(v, float):
-        return format(v, spec)
-    return str(v)
 
 
 def to_markdown(meta, results) -> str:

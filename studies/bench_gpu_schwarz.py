@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from _bench import cpu_model, median_time, run_cases
+from _bench import cpu_model, fmt, median_time, run_cases
 
 GAMMA = 1e-5
 # (label, options) of the schwarz_device variants; the memory/bandwidth knob is the patch size
@@ -281,14 +281,6 @@ def run_case(name, args, results, write):
         rec["variants"].append(row)
         log(f"[{name}] host-schwarz: " + json.dumps({k_: v for k_, v in row.items() if k_ != "info"}, default=str))
         write()
-
-
-def fmt(v, spec=".3g"):
-    if v is None:
-        return "-"
-    if isinstance(v, float):
-        return format(v, spec)
-    return str(v)
 
 
 def to_markdown(meta, results) -> str:
