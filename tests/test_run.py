@@ -13,7 +13,7 @@ import pytest
 import xarray as xr
 
 import warpfibre as wf
-from tests.run_helpers import assert_same_results, tiny_scene
+from tests.run_helpers import TINY, assert_same_results, tiny_scene
 from warpfibre.geometry import network_stats, voronoi
 from warpfibre.run import run_scene, solve_realisation
 from warpfibre.scene import load_scene
@@ -287,3 +287,33 @@ def test_gpu_worker_placement(tmp_path, monkeypatch):
     monkeypatch.setattr(run_mod, "_gpu_count", lambda: 0)
     with pytest.raises(InputError, match="no CUDA device"):
         run_scene(tiny_scene(tmp_path), tmp_path / "gpu.zarr", workers="gpu", progress=False)
+
+
+def test_pcg_sweep_updates_one_preconditioner_per_realisation(tmp_path, monkeypatch):
+    """A μ_i sweep on the PCG path builds its Schwarz preconditioner once per realisation and updates it
+    at the other points; the energies equal a direct run's."""
+    import warpfibre.solve.preconditioners.update as upd
+
+    made = []
+
+    class Counting(upd.PreconditionerCache):
+        def __init__(self, *a, **k):
+            super().__init__(*a, **k)
+            made.append(self)
+
+    monkeypatch.setattr(upd, "PreconditionerCache", Counting)
+    text = TINY.format(outputs='["energies"]', realisations=2, angles=[45.0]).replace(
+        '"inclusion.angle_deg" = [45.0]', '"inclusion.mu_ratio" = [1e-3, 1.0, 1e3]')
+    direct = tmp_path / "direct.toml"
+    direct.write_text(text + '\n[solver]\nmethod = "direct"\n')
+    pcg = tmp_path / "pcg.toml"
+    pcg.write_text(text + '\n[solver]\nmethod = "pcg"\nrtol = 1e-12\n[solver.options]\npreconditioner = "schwarz"\n'
+                   'target_dofs = 60\n')
+    run_scene(direct, tmp_path / "d.zarr", progress=False)
+    run_scene(pcg, tmp_path / "p.zarr", progress=False)
+    a, b = xr.open_zarr(tmp_path / "d.zarr"), xr.open_zarr(tmp_path / "p.zarr")
+    np.testing.assert_allclose(b.H.values, a.H.values, rtol=1e-8)
+    assert (b.solver_iterations.values > 0).all()
+    used = [c for c in made if c.builds or c.updates]
+    assert len(used) == 2  # one per realisation
+    assert all((c.builds, c.updates) == (1, 2) for c in used)

@@ -75,6 +75,7 @@ class _RealisationCache:
     networks: dict = field(default_factory=dict)
     bases: dict = field(default_factory=dict)
     symbolic: object = None  # a direct.SymbolicCache: one analysis per sparsity pattern (μ_i, κ_i sweeps)
+    precond: object = None  # a PreconditionerCache: PCG preconditioner updated across μ_i, κ_i sweeps
     full: bool = False  # hooks: keep segment energies and displacements of every solve (base included)
 
 
@@ -160,10 +161,11 @@ def _model_kwargs(cfg: dict) -> dict:
     )
 
 
-def _solve(net, mu: float, kappa: float, cfg: dict, outputs: tuple[str, ...], symbolic=None):
+def _solve(net, mu: float, kappa: float, cfg: dict, outputs: tuple[str, ...], symbolic=None, precond=None):
     """Build the model and solve it with the scene's solver settings.
 
-    symbolic: a SymbolicCache the direct solver shares across one realisation's points.
+    symbolic: a SymbolicCache the direct solver shares across one realisation's points;
+    precond: a PreconditionerCache the PCG path shares the same way.
     """
     from .model.network_model import build_model
     from .solve.operator import resolve_device
@@ -178,6 +180,8 @@ def _solve(net, mu: float, kappa: float, cfg: dict, outputs: tuple[str, ...], sy
         opts["rtol"] = s["rtol"]
     if method == "direct" and symbolic is not None:
         opts["symbolic"] = symbolic
+    if method == "pcg" and precond is not None and "precond" not in opts:
+        opts["precond_cache"] = precond
     return solve_model(model, cfg["loading"]["gamma"], solver=method, device=device, precision=s["precision"],
                        outputs=outputs, **opts)
 
@@ -251,9 +255,10 @@ def _point(scene: Scene, point: int, cache: _RealisationCache):
     need = ("segment_energy", "displacement") if cache.full else _solver_outputs(outputs)
     if cache.symbolic is None:
         from .solve.direct import SymbolicCache
+        from .solve.preconditioners.update import PreconditionerCache
 
-        cache.symbolic = SymbolicCache()
-    res = _solve(net, mu, kappa, cfg, need, cache.symbolic)
+        cache.symbolic, cache.precond = SymbolicCache(), PreconditionerCache()
+    res = _solve(net, mu, kappa, cfg, need, cache.symbolic, cache.precond)
     solved = res.network
     e = res.energy
     scalars.update(

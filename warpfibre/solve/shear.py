@@ -6,6 +6,7 @@ geometry (Network) → model (build_model) → solve (direct / pcg) → response
 
 from __future__ import annotations
 
+import inspect
 import time
 from collections.abc import Iterable
 
@@ -88,6 +89,11 @@ def solve_model(
         from .pcg import solve_pcg  # the matrix-free path
 
         solver_options.pop("symbolic", None)  # a direct-solver cache: nothing to reuse here
+        cache = solver_options.pop("precond_cache", None)
+        if cache is not None and solver_options.get("precond") is None:
+            pcg_args = set(inspect.signature(solve_pcg).parameters)
+            popts = {k: solver_options.pop(k) for k in list(solver_options) if k not in pcg_args}
+            solver_options["precond"] = cache.get(op, solver_options.pop("preconditioner", "auto"), **popts)
         w, info = solve_pcg(op, gamma, **solver_options)
     info["seconds"] = time.perf_counter() - t0
     info["device"] = op.device
@@ -171,7 +177,10 @@ def shear(
     are always returned): any of ``segment_energy``, ``segment_forces``,
     ``displacement``.
     solver_options: passed to the solver (e.g. ``rtol``, ``preconditioner``
-    for PCG; ``method``, ``refine``, ``symbolic`` (a
+    for PCG, ``precond_cache`` (a
+    :class:`~warpfibre.solve.preconditioners.update.PreconditionerCache`: one
+    preconditioner per sparsity pattern, updated across a sweep); ``method``,
+    ``refine``, ``symbolic`` (a
     :class:`~warpfibre.solve.direct.SymbolicCache`) for direct).
     """
     beam = BeamOptions(element=element, elements_per_segment=elements_per_segment, shear_ratio=shear_ratio)

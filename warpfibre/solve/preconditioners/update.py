@@ -126,3 +126,45 @@ def _updated_device(P: SchwarzDevice, k_old: sp.spmatrix, k_new: sp.spmatrix) ->
     Q.info["update"] = (f"{changed.size} changed DOFs; {len(todo)} of {len(P.patches)} patch inverses re-computed; "
                         f"coarse re-formed on the kept basis ({Q.setup_seconds:.3g} s)")
     return Q
+
+
+class PreconditionerCache:
+    """One preconditioner per (sparsity pattern, kind, options, device): updated, not rebuilt, when only K's values change.
+
+    The runner keeps one per realisation, so a μ_i or κ_i sweep builds its
+    Schwarz preconditioner once and updates it at every later point
+    (:func:`updated_schwarz`); other kinds are rebuilt (their setup is cheap).
+    ``builds`` and ``updates`` count what happened.
+
+        cache = PreconditionerCache()
+        P = cache.get(op, "auto")          # built
+        P = cache.get(op_next_mu, "auto")  # updated
+    """
+
+    def __init__(self, max_entries: int = 2):
+        from collections import OrderedDict
+
+        self.max_entries = int(max_entries)
+        self._entries: OrderedDict = OrderedDict()
+        self.builds = 0
+        self.updates = 0
+
+    def get(self, op, kind: str = "auto", **options):
+        from ..direct import SymbolicCache
+        from . import build_preconditioner
+        from .base import stiffness_matrix
+
+        k = stiffness_matrix(op.model, op.element_matrices())
+        key = (SymbolicCache.pattern_key(sp.csc_matrix(k), kind), repr(sorted(options.items())), op.device)
+        old = self._entries.get(key)
+        if old is not None and isinstance(old[0], (Schwarz, SchwarzDevice)):
+            P = updated_schwarz(old[0], old[1], k)
+            self.updates += 1
+        else:
+            P = build_preconditioner(op, kind, k=k, **options)
+            self.builds += 1
+        self._entries[key] = (P, k)
+        self._entries.move_to_end(key)
+        while len(self._entries) > self.max_entries:
+            self._entries.popitem(last=False)
+        return P
