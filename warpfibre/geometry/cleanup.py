@@ -134,7 +134,7 @@ def cut_walls(net: Network) -> Network:
     """
     if not net.periodic[1]:
         raise InputError(f"periodic: cut_walls needs a y-periodic network, got periodic={net.periodic!r}")
-    W, H = net.width, net.height
+    H = net.height
     box = net.box
     perx = (bool(net.periodic[0]), False)
     tol = 1e-12 * H
