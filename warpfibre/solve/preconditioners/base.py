@@ -15,6 +15,7 @@ import numpy as np
 import scipy.sparse as sp
 import warp as wp
 
+from ...geometry.network import BASE
 from ...model.network_model import NetworkModel
 from ..direct import assemble_stiffness
 
@@ -26,6 +27,12 @@ def stiffness_matrix(model: NetworkModel, element_matrices: np.ndarray | None = 
 
         element_matrices = StiffnessOperator(model, device="cpu").element_matrices()
     return assemble_stiffness(model, element_matrices)
+
+
+def base_segment_length(model: NetworkModel) -> float:
+    """l_c for patch sizes and overlaps: mean length of the base segments (of all segments if none)."""
+    base = model.network.family == BASE
+    return float(np.mean(model.length[base])) if np.any(base) else float(np.mean(model.length))
 
 
 def dof_nodes(model: NetworkModel) -> np.ndarray:

@@ -52,8 +52,7 @@ import scipy.sparse.linalg as spla
 from scipy.sparse.csgraph import connected_components
 
 from ...errors import InputError, NetworkCannotBearShear
-from ...geometry.network import BASE
-from .base import HostPreconditioner, dof_components, dof_nodes
+from .base import HostPreconditioner, base_segment_length, dof_components, dof_nodes
 
 
 def _factor(a: sp.spmatrix, what: str):
@@ -92,6 +91,13 @@ def _periodic_delta(d: np.ndarray, box: np.ndarray, periodic) -> np.ndarray:
 
 
 COARSE_SHIFT = 1e-8  # relative diagonal shift of the GenEO coarse matrix (near-dependent vectors, see below)
+
+
+def coarse_matrix(phi: sp.spmatrix, k: sp.spmatrix, shift: float = 0.0, kc: sp.spmatrix | None = None) -> sp.csc_matrix:
+    """K_c = ΦᵀKΦ (or the product ``kc`` already formed), symmetrised, plus ``shift``·diag(K_c) if shift > 0."""
+    kc = (phi.T @ k @ phi).tocsc() if kc is None else kc
+    kc = 0.5 * (kc + kc.T)
+    return (kc + shift * sp.diags(kc.diagonal())).tocsc() if shift else sp.csc_matrix(kc)
 
 
 class Schwarz(HostPreconditioner):
@@ -137,7 +143,7 @@ class Schwarz(HostPreconditioner):
         net = model.network
         n = self.n
         k = sp.csr_matrix(k)
-        lc = float(np.mean(model.length[net.family == BASE])) if np.any(net.family == BASE) else float(np.mean(model.length))
+        lc = base_segment_length(model)
         box = net.box
         per = net.periodic
         xy = net.nodes
@@ -220,14 +226,10 @@ class Schwarz(HostPreconditioner):
         # relative diagonal shift of K_c (GenEO only, see below); updated_schwarz re-applies it
         self.coarse_shift = COARSE_SHIFT if coarse in ("geneo", "gdsw+geneo") else 0.0
         if self.phi is not None:
-            if kc is None:
-                kc = (self.phi.T @ k @ self.phi).tocsc()
-            self.kc = 0.5 * (kc + kc.T)
-            if coarse in ("geneo", "gdsw+geneo"):
-                # eigenvectors of neighbouring patches that live in their common overlap can be
-                # (nearly) the same function (seen: scaled K_c eigenvalues down to 1e-13); a relative
-                # 1e-8 diagonal shift keeps K_c factorable and leaves those directions inert (Φc ≈ 0)
-                self.kc = (self.kc + self.coarse_shift * sp.diags(self.kc.diagonal())).tocsc()
+            # GenEO: eigenvectors of neighbouring patches that live in their common overlap can be
+            # (nearly) the same function (seen: scaled K_c eigenvalues down to 1e-13); a relative
+            # 1e-8 diagonal shift keeps K_c factorable and leaves those directions inert (Φc ≈ 0)
+            self.kc = coarse_matrix(self.phi, k, self.coarse_shift, kc)
             if self.factor_coarse:
                 self.coarse_solve = _factor(self.kc, "coarse matrix")
         t_c = time.perf_counter() - t_c

@@ -32,8 +32,7 @@ import scipy.sparse as sp
 import warp as wp
 
 from ...errors import InputError, NetworkCannotBearShear
-from ...geometry.network import BASE
-from .base import Preconditioner
+from .base import Preconditioner, base_segment_length
 from .schwarz import Schwarz
 
 CHUNK_BYTES = 1 << 30  # one Warp array of patch inverses stays below 2^31 bytes (int32 strides)
@@ -50,7 +49,7 @@ def _kernels():
 def box_dofs_for_patch(model, patch_dof: float, overlap: float) -> int:
     """Box DOF target whose patch (box grown by ``overlap`` l_c on each side) has ≈ ``patch_dof`` DOFs."""
     net = model.network
-    lc = float(np.mean(model.length[net.family == BASE])) if np.any(net.family == BASE) else float(np.mean(model.length))
+    lc = base_segment_length(model)
     rho = model.n_dof / float(net.box[0] * net.box[1])  # DOFs per area
     side = np.sqrt(patch_dof / rho) - 2.0 * overlap * lc
     side = max(side, 2.0 * lc)

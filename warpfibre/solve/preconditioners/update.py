@@ -27,7 +27,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ...errors import InputError
-from .schwarz import Schwarz, _factor
+from .schwarz import Schwarz, _factor, coarse_matrix
 from .schwarz_device import SchwarzDevice, dense_inverses
 
 
@@ -44,12 +44,22 @@ def changed_dofs(k_old: sp.spmatrix, k_new: sp.spmatrix, rtol: float = 0.0) -> n
     return np.flatnonzero(np.diff(d.indptr) > 0)
 
 
-def _coarse_matrix(P, k_new: sp.csr_matrix) -> sp.csc_matrix:
-    """ΦᵀK_newΦ, symmetrised, with the preconditioner's own diagonal shift (GenEO: 1e-8 relative)."""
-    kc = (P.phi.T @ k_new @ P.phi).tocsc()
-    kc = 0.5 * (kc + kc.T)
-    shift = getattr(P, "coarse_shift", 0.0)
-    return (kc + shift * sp.diags(kc.diagonal())).tocsc() if shift else kc.tocsc()
+def _touched_patches(P, k_old: sp.spmatrix, k_new: sp.spmatrix) -> tuple[sp.csr_matrix, np.ndarray, list[int]]:
+    """(K_new as CSR, the changed DOFs, the indices of the patches that hold one)."""
+    k_new = sp.csr_matrix(k_new)
+    changed = changed_dofs(sp.csr_matrix(k_old), k_new)
+    mark = np.zeros(P.n, dtype=bool)
+    mark[changed] = True
+    return k_new, changed, [i for i, pd in enumerate(P.patches) if mark[pd].any()]
+
+
+def _finish(Q, P, t0: float, what: str):
+    """Record the update's cost and what it did on the copy ``Q`` (fresh application counters)."""
+    Q.setup_seconds = time.perf_counter() - t0
+    Q.applications, Q.apply_seconds = 0, 0.0
+    Q.info = dict(P.info)
+    Q.info["update"] = f"{what}; coarse re-formed on the kept basis ({Q.setup_seconds:.3g} s)"
+    return Q
 
 
 def updated_schwarz(P, k_old: sp.spmatrix, k_new: sp.spmatrix):
@@ -67,37 +77,23 @@ def updated_schwarz(P, k_old: sp.spmatrix, k_new: sp.spmatrix):
         raise InputError(f"preconditioner {getattr(P, 'kind', type(P).__name__)!r}: updated_schwarz takes a host "
                          "'schwarz' or 'schwarz_device' preconditioner")
     t0 = time.perf_counter()
-    k_new = sp.csr_matrix(k_new)
-    changed = changed_dofs(sp.csr_matrix(k_old), k_new)
-    mark = np.zeros(P.n, dtype=bool)
-    mark[changed] = True
+    k_new, changed, todo = _touched_patches(P, k_old, k_new)
     Q = copy.copy(P)
     Q.patch_solves = list(P.patch_solves)
-    refactored = 0
-    for i, pd in enumerate(P.patches):
-        if mark[pd].any():
-            Q.patch_solves[i] = _factor(k_new[pd][:, pd], f"patch {i} of the updated K")
-            refactored += 1
+    for i in todo:
+        pd = P.patches[i]
+        Q.patch_solves[i] = _factor(k_new[pd][:, pd], f"patch {i} of the updated K")
     if P.phi is not None and changed.size:
-        Q.kc = _coarse_matrix(P, k_new)
+        Q.kc = coarse_matrix(P.phi, k_new, P.coarse_shift)
         Q.coarse_solve = _factor(Q.kc, "updated coarse matrix")
-    Q.setup_seconds = time.perf_counter() - t0
-    Q.applications, Q.apply_seconds = 0, 0.0
-    Q.info = dict(P.info)
-    Q.info["update"] = (f"{changed.size} changed DOFs; {refactored} of {len(P.patches)} patches re-factorised; "
-                        f"coarse re-formed on the kept basis ({Q.setup_seconds:.3g} s)")
-    return Q
+    return _finish(Q, P, t0, f"{changed.size} changed DOFs; {len(todo)} of {len(P.patches)} patches re-factorised")
 
 
 def _updated_device(P: SchwarzDevice, k_old: sp.spmatrix, k_new: sp.spmatrix) -> SchwarzDevice:
     import warp as wp
 
     t0 = time.perf_counter()
-    k_new = sp.csr_matrix(k_new)
-    changed = changed_dofs(sp.csr_matrix(k_old), k_new)
-    mark = np.zeros(P.n, dtype=bool)
-    mark[changed] = True
-    todo = [i for i, pd in enumerate(P.patches) if mark[pd].any()]
+    k_new, changed, todo = _touched_patches(P, k_old, k_new)
     Q = copy.copy(P)
     Q.chunks = list(P.chunks)
     if todo:
@@ -119,13 +115,8 @@ def _updated_device(P: SchwarzDevice, k_old: sp.spmatrix, k_new: sp.spmatrix) ->
             arr[m0 : m0 + b.size].assign(np.ascontiguousarray(b.ravel(order="F")).astype(np_t))
         Q.scale = wp.array(scale, dtype=wp.float64, device=P.device)
     if P.phi is not None and changed.size:
-        Q.set_coarse_matrix(_coarse_matrix(P, k_new))
-    Q.setup_seconds = time.perf_counter() - t0
-    Q.applications, Q.apply_seconds = 0, 0.0
-    Q.info = dict(P.info)
-    Q.info["update"] = (f"{changed.size} changed DOFs; {len(todo)} of {len(P.patches)} patch inverses re-computed; "
-                        f"coarse re-formed on the kept basis ({Q.setup_seconds:.3g} s)")
-    return Q
+        Q.set_coarse_matrix(coarse_matrix(P.phi, k_new, P.coarse_shift))
+    return _finish(Q, P, t0, f"{changed.size} changed DOFs; {len(todo)} of {len(P.patches)} patch inverses re-computed")
 
 
 class PreconditionerCache:
