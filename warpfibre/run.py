@@ -67,6 +67,17 @@ DEVICE_ENV = "WARPFIBRE_DEVICE"  # set per worker by ``workers="gpu"``
 
 
 # ------------------------------------------------------------- one point
+def _new_cache(which: str):
+    """A realisation's SymbolicCache (direct) or PreconditionerCache (PCG); imported only when one is made."""
+    if which == "symbolic":
+        from .solve.direct import SymbolicCache
+
+        return SymbolicCache()
+    from .solve.preconditioners.update import PreconditionerCache
+
+    return PreconditionerCache()
+
+
 @dataclass
 class _RealisationCache:
     """What the points of one realisation share: geometry (per network config) and base solves."""
@@ -74,8 +85,8 @@ class _RealisationCache:
     seed: int
     networks: dict = field(default_factory=dict)
     bases: dict = field(default_factory=dict)
-    symbolic: object = None  # a direct.SymbolicCache: one analysis per sparsity pattern (μ_i, κ_i sweeps)
-    precond: object = None  # a PreconditionerCache: PCG preconditioner updated across μ_i, κ_i sweeps
+    symbolic: object = field(default_factory=lambda: _new_cache("symbolic"))  # direct: one analysis per pattern
+    precond: object = field(default_factory=lambda: _new_cache("precond"))  # PCG: P updated across μ_i, κ_i
     full: bool = False  # hooks: keep segment energies and displacements of every solve (base included)
 
 
@@ -253,11 +264,6 @@ def _point(scene: Scene, point: int, cache: _RealisationCache):
     else:
         net = base_net
     need = ("segment_energy", "displacement") if cache.full else _solver_outputs(outputs)
-    if cache.symbolic is None:
-        from .solve.direct import SymbolicCache
-        from .solve.preconditioners.update import PreconditionerCache
-
-        cache.symbolic, cache.precond = SymbolicCache(), PreconditionerCache()
     res = _solve(net, mu, kappa, cfg, need, cache.symbolic, cache.precond)
     solved = res.network
     e = res.energy

@@ -61,14 +61,12 @@ class DirectFactor:
         return np.asarray(self._solve(b), dtype=np.float64)
 
 
-class SymbolicCache:
-    """Symbolic analyses of K (fill-reducing ordering, elimination tree), keyed by its sparsity pattern.
+class PatternCache:
+    """A small LRU store keyed by a sparse matrix's sparsity pattern (:meth:`pattern_key`).
 
-    The points of a μ_i or κ_i sweep of one realisation share K's pattern, so
-    one analysis serves them all: CHOLMOD's ``analyze`` is ≈ 20 % of a
-    300k-DOF factorisation (0.29 of 1.25 s, AMD EPYC), SuperLU's geometric
-    nested-dissection ordering is computed once. Holds at most ``max_entries``
-    patterns (least recently used dropped).
+    Holds at most ``max_entries`` values (least recently used dropped); counts
+    ``hits`` and ``misses`` of :meth:`get`. Keys may be any hashable that
+    contains a pattern key (e.g. a tuple with the method or options).
     """
 
     def __init__(self, max_entries: int = 4):
@@ -78,14 +76,15 @@ class SymbolicCache:
         self.misses = 0
 
     @staticmethod
-    def pattern_key(k: sp.csc_matrix, method: str) -> str:
+    def pattern_key(k: sp.spmatrix, method: str) -> str:
+        """blake2b of (method, shape, nnz, indptr, indices) of a CSR or CSC matrix."""
         h = hashlib.blake2b(digest_size=16)
         h.update(repr((method, k.shape, k.nnz)).encode())
         h.update(np.ascontiguousarray(k.indptr, dtype=np.int64).tobytes())
         h.update(np.ascontiguousarray(k.indices, dtype=np.int64).tobytes())
         return h.hexdigest()
 
-    def get(self, key: str):
+    def get(self, key):
         if key in self._entries:
             self._entries.move_to_end(key)
             self.hits += 1
@@ -93,7 +92,7 @@ class SymbolicCache:
         self.misses += 1
         return None
 
-    def put(self, key: str, value) -> None:
+    def put(self, key, value) -> None:
         self._entries[key] = value
         self._entries.move_to_end(key)
         while len(self._entries) > self.max_entries:
@@ -101,6 +100,16 @@ class SymbolicCache:
 
     def __len__(self) -> int:
         return len(self._entries)
+
+
+class SymbolicCache(PatternCache):
+    """Symbolic analyses of K (fill-reducing ordering, elimination tree), keyed by its sparsity pattern.
+
+    The points of a μ_i or κ_i sweep of one realisation share K's pattern, so
+    one analysis serves them all: CHOLMOD's ``analyze`` is ≈ 20 % of a
+    300k-DOF factorisation (0.29 of 1.25 s, AMD EPYC), SuperLU's geometric
+    nested-dissection ordering is computed once.
+    """
 
 
 def _superlu(k: sp.spmatrix, coords: np.ndarray | None, symbolic: SymbolicCache | None = None):

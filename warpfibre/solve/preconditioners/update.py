@@ -133,29 +133,24 @@ class PreconditionerCache:
     """
 
     def __init__(self, max_entries: int = 2):
-        from collections import OrderedDict
+        from ..direct import PatternCache
 
-        self.max_entries = int(max_entries)
-        self._entries: OrderedDict = OrderedDict()
+        self._store = PatternCache(max_entries)
         self.builds = 0
         self.updates = 0
 
     def get(self, op, kind: str = "auto", **options):
-        from ..direct import SymbolicCache
         from . import build_preconditioner
         from .base import stiffness_matrix
 
         k = stiffness_matrix(op.model, op.element_matrices())
-        key = (SymbolicCache.pattern_key(sp.csc_matrix(k), kind), repr(sorted(options.items())), op.device)
-        old = self._entries.get(key)
+        key = (self._store.pattern_key(k, kind), repr(sorted(options.items())), op.device)
+        old = self._store.get(key)
         if old is not None and isinstance(old[0], (Schwarz, SchwarzDevice)):
             P = updated_schwarz(old[0], old[1], k)
             self.updates += 1
         else:
             P = build_preconditioner(op, kind, k=k, **options)
             self.builds += 1
-        self._entries[key] = (P, k)
-        self._entries.move_to_end(key)
-        while len(self._entries) > self.max_entries:
-            self._entries.popitem(last=False)
+        self._store.put(key, (P, k))
         return P
