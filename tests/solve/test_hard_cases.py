@@ -71,7 +71,7 @@ def _split_segment(net, frac):
 
 
 def case(name):
-    """(model, description) of one hard case."""
+    """The network model of one hard case (see CASES)."""
     mu = 1.0
     if name.startswith("voronoi_lb"):
         lbr = float(name.split("lb")[1])
@@ -148,18 +148,6 @@ def parts(op, w):
     fam = op.model.family
     out = np.array([e[fam == f].sum(axis=0) for f in (0, 1)])
     return out, float(e.sum())
-
-
-@pytest.fixture(scope="module")
-def refs():
-    cache = {}
-
-    def get(name):
-        if name not in cache:
-            cache[name] = (case(name),) + reference(case(name))
-        return cache[name]
-
-    return get
 
 
 SCHWARZ = {"preconditioner": "schwarz", "target_dofs": 300}  # 6-8 boxes: the two-level method is exercised

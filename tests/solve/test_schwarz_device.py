@@ -21,21 +21,9 @@ from warpfibre.solve.pcg import solve_pcg
 from warpfibre.solve.preconditioners import auto_kind, build_preconditioner, stiffness_matrix
 from warpfibre.solve.preconditioners.schwarz_device import SchwarzDevice
 
-from test_hard_cases import CASES, GAMMA, _lc, _voronoi, case, parts, potential, reference
+from test_hard_cases import CASES, GAMMA, _lc, _voronoi, parts, potential
 
 OPTS = {"target_dofs": 300}  # the host hard-case tests' boxes
-
-
-@pytest.fixture(scope="module")
-def refs():
-    cache = {}
-
-    def get(name):
-        if name not in cache:
-            cache[name] = (case(name),) + reference(case(name))
-        return cache[name]
-
-    return get
 
 
 @pytest.fixture(scope="module")
