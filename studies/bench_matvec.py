@@ -35,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from _bench import cpu_model, median_time
+from bench_gpu_schwarz import build_case
 
 
 def morton_rank(xy: np.ndarray) -> np.ndarray:
@@ -63,24 +64,6 @@ def sort_segments(segment_dofs: np.ndarray) -> np.ndarray:
     return np.argsort(key, kind="stable")
 
 
-def build_case(name: str, small: bool, seed: int = 1):
-    from warpfibre.geometry import mikado, n_fibres_for, network_stats, voronoi
-    from warpfibre.model import build_model
-
-    if name == "voronoi":
-        base = voronoi(n_seeds=2_000 if small else 50_000, width=1.0, seed=seed)
-        lc = network_stats(base).l_c
-        lbr, kr, li = 1e-3, 1e11, min(170.0 * lc, 0.45)
-    else:
-        wl = 2.2 if small else 8.3
-        base = mikado(n_fibres_for(43.5, wl), length=1.0, width=wl, seed=seed)
-        lc = network_stats(base).l_c
-        lbr, kr, li = 1e-4, 1e13, min(180.0 * lc, 0.45 * base.width)
-    kappa = (lbr * lc) ** 2
-    comp = base.with_inclusion(length=li, angle=np.pi / 4, mu=1e3, kappa=kr * kappa)
-    return build_model(comp, 1.0, kappa)
-
-
 def graph_time(fn, dev: str, sync, repeat: int, inner: int = 20) -> float | None:
     """Device time of one ``fn()`` from a CUDA graph of ``inner`` calls (no Python launch overhead); None on CPU."""
     import warp as wp
@@ -104,7 +87,7 @@ def run_case(name: str, args, sync) -> dict:
 
     dev = args.device
     t = time.perf_counter()
-    model = build_case(name, args.small)
+    model, _ = build_case(name, args.small)  # the same paper-scale composites as bench_gpu_schwarz
     rec = {"case": name, "n_dof": model.n_dof, "n_segments": model.n_segments,
            "build_seconds": time.perf_counter() - t}
     n, m = model.n_dof, model.n_segments
