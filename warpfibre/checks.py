@@ -23,28 +23,25 @@ def positive_int(name: str, value, minimum: int = 1) -> int:
     return value
 
 
-def positive_float(name: str, value) -> float:
+def _finite(name: str, value, positive: bool) -> float:
+    what = "a positive finite number" if positive else "a finite number"
     if isinstance(value, (bool, np.bool_)):
-        raise InputError(f"{name}: must be a positive finite number, got {value!r}")
+        raise InputError(f"{name}: must be {what}, got {value!r}")
     try:
         v = float(value)
     except (TypeError, ValueError):
-        raise InputError(f"{name}: must be a positive finite number, got {value!r}") from None
-    if not np.isfinite(v) or v <= 0.0:
-        raise InputError(f"{name}: must be a positive finite number, got {value!r}")
+        raise InputError(f"{name}: must be {what}, got {value!r}") from None
+    if not np.isfinite(v) or (positive and v <= 0.0):
+        raise InputError(f"{name}: must be {what}, got {value!r}")
     return v
+
+
+def positive_float(name: str, value) -> float:
+    return _finite(name, value, positive=True)
 
 
 def finite_float(name: str, value) -> float:
-    if isinstance(value, (bool, np.bool_)):
-        raise InputError(f"{name}: must be a finite number, got {value!r}")
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise InputError(f"{name}: must be a finite number, got {value!r}") from None
-    if not np.isfinite(v):
-        raise InputError(f"{name}: must be a finite number, got {value!r}")
-    return v
+    return _finite(name, value, positive=False)
 
 
 def seed_value(name: str, value):
