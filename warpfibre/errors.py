@@ -28,7 +28,11 @@ class NetworkCannotBearShear(WarpFibreError):
     def __init__(self, reason: str, message: str, details: dict | None = None):
         super().__init__(f"network cannot bear shear ({reason}): {message}")
         self.reason = reason
+        self.message = message
         self.details = dict(details or {})
+
+    def __reduce__(self):  # survives pickling (raised in a worker process, re-raised in the caller)
+        return (type(self), (self.reason, self.message, self.details))
 
 
 class ConvergenceError(WarpFibreError):
@@ -41,3 +45,6 @@ class ConvergenceError(WarpFibreError):
     def __init__(self, message: str, history: dict | None = None):
         super().__init__(message)
         self.history = dict(history or {})
+
+    def __reduce__(self):
+        return (type(self), (self.args[0], self.history))

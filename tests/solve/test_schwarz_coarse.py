@@ -108,6 +108,32 @@ def test_geneo_converges_on_voronoi(refs):
     assert it < 100  # measured 24 (gdsw: 110)
 
 
+def test_geneo_process_pool_gives_the_serial_answer(refs, monkeypatch):
+    """The eigensolves split over forked workers (chunks of 2 patches here) give exactly the serial Φ and K_c."""
+    import warpfibre.solve.preconditioners.schwarz as schwarz
+
+    model, op, k, f, _, pi_d = refs("mikado")
+    monkeypatch.setattr(schwarz, "GENEO_CHUNK", 2)
+    serial = Schwarz(model, sp.csr_matrix(k), coarse="geneo", geneo_workers=1, **OPTS)
+    pooled = Schwarz(model, sp.csr_matrix(k), coarse="geneo", geneo_workers=2, **OPTS)
+    assert len(serial.patches) >= 5  # patch 0 + at least two chunks: the pool really runs
+    assert serial.geneo_counts == pooled.geneo_counts
+    assert abs(serial.phi - pooled.phi).max() == 0.0 and abs(serial.kc - pooled.kc).max() == 0.0
+
+
+def test_solver_errors_survive_pickling():
+    """Errors raised in a worker process reach the caller with their fields (reason, details, history)."""
+    import pickle
+
+    from warpfibre.errors import ConvergenceError, NetworkCannotBearShear
+
+    e = pickle.loads(pickle.dumps(NetworkCannotBearShear("mechanism", "patch 3 of K", {"patch": 3})))
+    assert (e.reason, e.details, str(e)) == ("mechanism", {"patch": 3},
+                                             "network cannot bear shear (mechanism): patch 3 of K")
+    c = pickle.loads(pickle.dumps(ConvergenceError("no convergence", {"residual": [1.0, 0.5]})))
+    assert (str(c), c.history) == ("no convergence", {"residual": [1.0, 0.5]})
+
+
 def test_gdsw_plus_geneo_and_device(refs):
     model, op, k, f, _, pi_d = refs("mikado")
     it, gap = _pcg(op, k, f, pi_d, build_preconditioner(op, "schwarz", k=k, coarse="gdsw+geneo", **OPTS))
@@ -126,6 +152,7 @@ def test_gdsw_plus_geneo_and_device(refs):
         ({"coarse": "geneo", "geneo_tau": float("nan")}, ["geneo_tau", "nan"]),
         ({"coarse": "geneo", "geneo_nev": 0}, ["geneo_nev", "0"]),
         ({"coarse": "gdsw+geneo", "geneo_max": 2.5}, ["geneo_max", "2.5"]),
+        ({"coarse": "geneo", "geneo_workers": 0}, ["geneo_workers", "0"]),
     ],
 )
 def test_bad_options(opts, words):

@@ -23,7 +23,9 @@ Recipe (issue 3, measured there on Voronoi networks up to 192k DOF):
   K through the segment's rigid-body invariance, so no element matrices are
   needed; segments with a prescribed DOF are not cut) and D_i the multiplicity
   partition of unity (1 / number of patches holding the DOF); the eigenvectors
-  with λ < ``geneo_tau`` (shift-invert Lanczos, ARPACK) give coarse vectors
+  with λ < ``geneo_tau`` (shift-invert Lanczos, ARPACK; the patches' eigensolves
+  run in ``geneo_workers`` forked processes, in fixed chunks, so the result does
+  not depend on the pool size) give coarse vectors
   R_iᵀ D_i v (K_c = ΦᵀKΦ from dense per-patch blocks, then shifted by 1e-8·diag:
   vectors of neighbouring patches can nearly coincide in their overlap).
   ``coarse="gdsw+geneo"``: both spaces together. ``schwarz_device`` takes
@@ -44,6 +46,7 @@ Voronoi 12k DOF: 94 (gdsw) vs 26 (geneo, but 11 % of the DOFs and 8.5 s setup):
 
 from __future__ import annotations
 
+import os
 import time
 
 import numpy as np
@@ -99,6 +102,93 @@ def coarse_matrix(phi: sp.spmatrix, k: sp.spmatrix, shift: float = 0.0, kc: sp.s
     kc = 0.5 * (kc + kc.T)
     return (kc + shift * sp.diags(kc.diagonal())).tocsc() if shift else sp.csc_matrix(kc)
 
+GENEO_CHUNK = 8  # patches per task of the GenEO process pool (fixed: results do not depend on the pool size)
+
+
+def available_cpus() -> int:
+    """CPUs this process may run on (its affinity mask where the OS has one)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def _geneo_patch(state, i: int, nev: int) -> tuple[int, np.ndarray]:
+    """(count, X_i) for patch i: eigenvectors of K_i^N v = λ D_i K_ii D_i v with λ < tau, as R_iᵀ D_i v columns.
+
+    Diagonally scaled (S = diag(K_ii)^-½), shift-invert Lanczos (ARPACK, σ = -1e-3,
+    deterministic start vector) for ``nev`` pairs, grown by 1.5× until the largest
+    computed λ ≥ tau or ``nev_max`` is reached; dense LAPACK for small patches or if
+    ARPACK fails. X_i is (|patch i|, count), float64.
+    """
+    import scipy.linalg as sla
+
+    k, cut, mult, patches, tau, _, nev_max = state
+    pd = patches[i]
+    a = k[pd][:, pd]
+    d = a.diagonal()
+    if not np.all(d > 0):
+        raise NetworkCannotBearShear("mechanism", f"patch {i} of K: a DOF has no stiffness (zero diagonal)")
+    s = 1.0 / np.sqrt(d)
+    w_ = 1.0 / mult[pd]
+    S, DS = sp.diags(s), sp.diags(w_ * s)
+    bn = (S @ Schwarz._neumann(k, cut, pd) @ S).tocsc()
+    mm = (DS @ a @ DS).tocsc()
+    bn, mm = 0.5 * (bn + bn.T), 0.5 * (mm + mm.T)
+    m = pd.size
+    cap = min(int(nev_max), m)
+    nev = min(max(nev, 1), cap)
+    while True:
+        lam = None
+        if nev < m - 1 and m > 64:
+            v0 = np.random.default_rng(i).standard_normal(m)
+            try:
+                lam, vec = spla.eigsh(bn, k=nev, M=mm, sigma=-1e-3, which="LM", v0=v0)
+            except (spla.ArpackNoConvergence, spla.ArpackError, RuntimeError):
+                lam = None  # fall back to the dense solver below
+            else:
+                o = np.argsort(lam)
+                lam, vec = lam[o], vec[:, o]
+        if lam is None:  # small patch (or ARPACK failed): dense
+            lam, vec = sla.eigh(bn.toarray(), mm.toarray(), subset_by_index=[0, min(nev, m) - 1])
+        if lam[-1] >= tau or nev >= cap:
+            break
+        nev = min(cap, int(np.ceil(1.5 * nev)))
+    sel = lam < tau
+    return int(sel.sum()), np.ascontiguousarray(vec[:, sel] * (w_ * s)[:, None])
+
+
+_POOL_STATE = None  # the GenEO state, inherited by forked workers (never pickled)
+
+
+def _geneo_chunk(task) -> list[tuple[int, np.ndarray]]:
+    patches, guess = task
+    out = []
+    nev0 = _POOL_STATE[5]
+    for i in patches:
+        cnt, x = _geneo_patch(_POOL_STATE, int(i), guess)
+        out.append((cnt, x))
+        guess = max(nev0, int(1.3 * cnt) + 8)
+    return out
+
+
+def _map_chunks(state, chunks, workers: int) -> list:
+    """_geneo_chunk over ``chunks``: in ``workers`` forked processes, or serially (1 worker, one chunk, no fork)."""
+    global _POOL_STATE
+    import multiprocessing as mp
+
+    _POOL_STATE = state
+    try:
+        workers = min(int(workers), len(chunks))
+        if workers <= 1 or "fork" not in mp.get_all_start_methods():
+            return [_geneo_chunk(c) for c in chunks]
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("fork")) as pool:
+            return list(pool.map(_geneo_chunk, chunks))
+    finally:
+        _POOL_STATE = None
+
 
 class Schwarz(HostPreconditioner):
     kind = "schwarz"
@@ -117,6 +207,7 @@ class Schwarz(HostPreconditioner):
         geneo_tau: float = 0.1,
         geneo_nev: int = 32,
         geneo_max: int = 400,
+        geneo_workers: int | None = None,
     ):
         """Boxes, patches (factorised) and the coarse space of ``coarse`` (see the module doc).
 
@@ -128,7 +219,9 @@ class Schwarz(HostPreconditioner):
         λ < geneo_tau enter the coarse space (larger: more vectors, fewer iterations);
         geneo_nev: eigenpairs computed for the first patch (later patches start from
         1.3 × the previous count; grown by 1.5× until λ_max ≥ geneo_tau);
-        geneo_max: at most this many eigenvectors per patch.
+        geneo_max: at most this many eigenvectors per patch;
+        geneo_workers: processes for the per-patch eigensolves (None: the CPUs this
+        process may use; 1: serial; the result does not depend on it).
         """
         super().__init__(k.shape[0])
         if coarse not in (None, "none", "gdsw", "rbm", "geneo", "gdsw+geneo"):
@@ -136,7 +229,9 @@ class Schwarz(HostPreconditioner):
         if coarse in ("geneo", "gdsw+geneo"):
             if not (np.isfinite(geneo_tau) and geneo_tau > 0):
                 raise InputError(f"geneo_tau={geneo_tau!r}: must be a positive number (eigenvalue threshold)")
-            for name_, val in (("geneo_nev", geneo_nev), ("geneo_max", geneo_max)):
+            if geneo_workers is None:
+                geneo_workers = available_cpus()
+            for name_, val in (("geneo_nev", geneo_nev), ("geneo_max", geneo_max), ("geneo_workers", geneo_workers)):
                 if isinstance(val, bool) or not isinstance(val, (int, np.integer)) or val < 1:
                     raise InputError(f"{name_}={val!r}: must be a positive integer")
         t0 = time.perf_counter()
@@ -208,7 +303,7 @@ class Schwarz(HostPreconditioner):
             self.phi = self._gdsw(model, k, node, comp, node_box, active, lc)
         if coarse in ("geneo", "gdsw+geneo") and len(self.patches) > 1:
             t_e = time.perf_counter()
-            blocks = self._geneo(model, k, geneo_tau, geneo_nev, geneo_max)
+            blocks = self._geneo(model, k, geneo_tau, geneo_nev, geneo_max, geneo_workers)
             t_e = time.perf_counter() - t_e
             self.phi, kc = self._blocks_coarse(k, blocks, self.phi)
         elif coarse == "rbm" and nb > 1:
@@ -359,12 +454,13 @@ class Schwarz(HostPreconditioner):
         sym = lambda m: 0.5 * (m + np.transpose(m, (0, 2, 1)))  # noqa: E731
         return ia, ib, sym(ea), sym(eb)
 
-    def _neumann(self, k, cut, pd):
+    @staticmethod
+    def _neumann(k, cut, pd):
         """K_i^N of the patch ``pd``: K_pp minus the inside-end blocks of the cuttable segments leaving it."""
         ia, ib, ea, eb = cut
-        inp = np.zeros(self.n, dtype=bool)
+        inp = np.zeros(k.shape[0], dtype=bool)
         inp[pd] = True
-        loc = np.full(self.n, -1, dtype=np.int64)
+        loc = np.full(k.shape[0], -1, dtype=np.int64)
         loc[pd] = np.arange(pd.size)
         a = k[pd][:, pd].tocoo()
         ina, inb = inp[ia[:, 0]], inp[ib[:, 0]]
@@ -376,52 +472,29 @@ class Schwarz(HostPreconditioner):
             v_.append(-e[m].ravel())
         return sp.coo_matrix((np.concatenate(v_), (np.concatenate(r_), np.concatenate(c_))), shape=a.shape).tocsc()
 
-    def _geneo(self, model, k, tau, nev0, nev_max):
-        """GenEO vectors R_iᵀ D_i v for K_i^N v = λ D_i K_ii D_i v, λ < tau (diagonally scaled, shift-invert)."""
-        import scipy.linalg as sla
+    def _geneo(self, model, k, tau, nev0, nev_max, workers):
+        """GenEO vectors R_iᵀ D_i v for K_i^N v = λ D_i K_ii D_i v, λ < tau, per patch (see :func:`_geneo_patch`).
 
+        Patch 0 is solved first; its count sets the starting ``nev`` of every later
+        chunk of ``GENEO_CHUNK`` patches (inside a chunk each patch starts from the
+        previous one's count), so the result does not depend on ``workers``: the
+        chunks run in a pool of that many forked processes (serial when 1).
+        """
         cut = self._cut_blocks(model, k)
         mult = np.zeros(self.n)
         for pd in self.patches:
             mult[pd] += 1.0
+        state = (sp.csr_matrix(k), cut, mult, self.patches, float(tau), int(nev0), int(nev_max))
+        first = _geneo_patch(state, 0, int(nev0))
+        guess = max(int(nev0), int(1.3 * first[0]) + 8)
+        idx = np.arange(1, len(self.patches))
+        chunks = [(c, guess) for c in np.array_split(idx, max(1, -(-idx.size // GENEO_CHUNK))) if c.size]
+        results = [[first]] + _map_chunks(state, chunks, workers)
         blocks = []
-        guess = int(nev0)
-        for i, pd in enumerate(self.patches):
-            a = k[pd][:, pd]
-            d = a.diagonal()
-            if not np.all(d > 0):
-                raise NetworkCannotBearShear("mechanism", f"patch {i} of K: a DOF has no stiffness (zero diagonal)")
-            s = 1.0 / np.sqrt(d)
-            w_ = 1.0 / mult[pd]
-            S, DS = sp.diags(s), sp.diags(w_ * s)
-            bn = (S @ self._neumann(k, cut, pd) @ S).tocsc()
-            mm = (DS @ a @ DS).tocsc()
-            bn, mm = 0.5 * (bn + bn.T), 0.5 * (mm + mm.T)
-            m = pd.size
-            cap = min(int(nev_max), m)
-            nev = min(max(guess, 1), cap)
-            while True:
-                lam = None
-                if nev < m - 1 and m > 64:
-                    v0 = np.random.default_rng(i).standard_normal(m)  # deterministic start vector
-                    try:
-                        lam, vec = spla.eigsh(bn, k=nev, M=mm, sigma=-1e-3, which="LM", v0=v0)
-                    except (spla.ArpackNoConvergence, spla.ArpackError, RuntimeError):
-                        lam = None  # fall back to the dense solver below
-                    else:
-                        o = np.argsort(lam)
-                        lam, vec = lam[o], vec[:, o]
-                if lam is None:  # small patch (or ARPACK failed): dense
-                    lam, vec = sla.eigh(bn.toarray(), mm.toarray(), subset_by_index=[0, min(nev, m) - 1])
-                if lam[-1] >= tau or nev >= cap:
-                    break
-                nev = min(cap, int(np.ceil(1.5 * nev)))
-            sel = lam < tau
-            cnt = int(sel.sum())
+        for i, (cnt, x) in enumerate(r for chunk in results for r in chunk):
             self.geneo_counts.append(cnt)
-            guess = max(int(nev0), int(1.3 * cnt) + 8)
             if cnt:
-                blocks.append((pd, np.ascontiguousarray(vec[:, sel] * (w_ * s)[:, None])))
+                blocks.append((self.patches[i], x))
         return blocks
 
     def _blocks_coarse(self, k, blocks, phi_g):
