@@ -25,70 +25,28 @@ from pathlib import Path
 import numpy as np
 
 from _bench import cpu_model, median_time
-
-
-def build_case(name: str, seed: int = 1, small: bool = False):
-    import warpfibre as wf
-    from warpfibre.geometry import mikado, n_fibres_for, network_stats, voronoi
-
-    t = time.perf_counter()
-    if name == "voronoi":
-        base = voronoi(n_seeds=2_000 if small else 50_000, width=1.0, seed=seed)
-        lc = network_stats(base).l_c
-        lb_ratio, lbi_ratio, li = 1e-3, 1e4, min(170.0 * lc, 0.45)
-    else:
-        length = 1.0
-        wl = 2.2 if small else 8.3
-        n = n_fibres_for(43.5, wl)
-        base = mikado(n_fibres=n, length=length, width=wl * length, seed=seed)
-        lc = network_stats(base).l_c
-        lb_ratio, lbi_ratio, li = 1e-4, 1e5, min(180.0 * lc, 0.45 * base.width)
-    mu, mu_i = 1.0, 1e3
-    kappa = mu * (lb_ratio * lc) ** 2
-    kappa_i = mu_i * (lbi_ratio * lb_ratio * lc) ** 2
-    comp = base.with_inclusion(length=li, angle=np.pi / 4, mu=mu_i, kappa=kappa_i)
-    gen = time.perf_counter() - t
-    info = dict(case=name, l_c=lc, width=base.width, W_over_lc=base.width / lc, L_i_over_lc=li / lc,
-                kappa_i_over_kappa=kappa_i / kappa, mu_i_over_mu=mu_i / mu, generate_seconds=gen)
-    del wf
-    return comp, mu, kappa, info
-
-
-def potential(k, f, w) -> float:
-    return float(0.5 * w @ (k @ w) - f @ w)
+from bench_gpu_schwarz import build_case, direct_reference, potential
 
 
 def run_case(name: str, preconditioners: list[str], rtol: float, device: str, max_seconds: float,
              small: bool = False) -> dict:
     import warp as wp
 
-    from warpfibre.model import build_model
-    from warpfibre.solve.direct import assemble_load, assemble_stiffness, factorize, solve_direct
+    from warpfibre.solve.direct import assemble_load, assemble_stiffness
     from warpfibre.solve.operator import StiffnessOperator
     from warpfibre.solve.pcg import solve_pcg
     from warpfibre.solve.preconditioners import build_preconditioner
 
-    comp, mu, kappa, info = build_case(name, small=small)
-    t = time.perf_counter()
-    model = build_model(comp, mu, kappa)
-    info["build_seconds"] = time.perf_counter() - t
-    info["n_dof"] = model.n_dof
-    info["n_segments"] = model.n_segments
+    model, info = build_case(name, small=small)  # the cases of bench_gpu_schwarz (same parameters)
     gamma = 1e-5
 
-    # direct referee on this machine's CPU
+    # direct referee on this machine's CPU (nested dissection for SuperLU, CHOLMOD where installed)
     op_cpu = StiffnessOperator(model, device=device)  # element matrices on the device (no CPU compiler there)
     ke = op_cpu.element_matrices()
-    k = assemble_stiffness(model, ke)
+    k = assemble_stiffness(model, ke).tocsr()
     f = assemble_load(model, ke, gamma)
-    t = time.perf_counter()
-    fac = factorize(k, coords=model.dof_coordinates())  # nested dissection for SuperLU
-    w_d, dinfo = solve_direct(k, f, factor=fac)
-    info["direct"] = dict(method=fac.method, seconds=time.perf_counter() - t + 0.0,
-                          factor_seconds=fac.factor_seconds, relative_residual=dinfo["relative_residual"])
-    pi_d = potential(k, f, w_d)
-    info["direct"]["potential"] = pi_d
-    print(f"[{name}] n_dof={model.n_dof} direct {fac.method} {info['direct']['seconds']:.2f}s", flush=True)
+    _, pi_d = direct_reference(k, f, info, model.dof_coordinates())
+    print(f"[{name}] n_dof={model.n_dof} direct {info['direct']['method']} {info['direct']['seconds']:.2f}s", flush=True)
 
     # K·u on the GPU vs bandwidth floor
     sync = lambda: wp.synchronize_device(device)  # noqa: E731
