@@ -13,6 +13,18 @@ chunk (float64 or float32). Patch rows are numbered t = 0 … Σ n_p − 1:
   reads consecutive addresses of B_p (coalesced) and rp_j is broadcast;
   float64 accumulation whatever B's dtype; the scatter is an atomic add.
 
+Factor form (``patch_form="cholesky"``): B_p = M_pᵀ M_p with M_p = L_p⁻¹ the
+inverse Cholesky factor of S_p K_pp S_p, stored as two packed triangles per
+patch, both column-major: M_p's lower triangle (column j = rows j … n−1) at
+``moff[p]``, then M_pᵀ's upper triangle (column j = rows 0 … j) at
+``moff[p] + n(n+1)/2``. The same bytes as B_p, but MᵀM is positive
+semi-definite whatever the rounding of M (float32 storage cannot make the
+preconditioner indefinite), and M's entries carry cond(K_pp)^½, not cond(K_pp):
+
+* :data:`patch_lower`: tp[t] = Σ_{j ≤ i} M_p[i, j] rp_j (consecutive rows read
+  consecutive addresses of column j);
+* :data:`patch_upper`: z[idx] += s_i Σ_{j ≥ i} M_pᵀ[i, j] tp_j (idem).
+
 Coarse level, z += Φ C Φᵀ r, C = (ΦᵀKΦ)⁻¹ dense float64 (symmetric):
 
 * :data:`csr_rows_lanes`: y[c] += Σ_k v[k] x[col[k]] over row c of a CSR
@@ -64,6 +76,56 @@ def patch_apply(
     acc = wp.float64(0.0)
     for j in range(n):
         acc += wp.float64(B[m + j * n]) * rp[o + j]
+    wp.atomic_add(z, idx[t], type(z[0])(s[t] * acc))
+
+
+@wp.kernel
+def patch_lower(
+    row0: wp.int32,
+    row_patch: wp.array(dtype=wp.int32),
+    voff: wp.array(dtype=wp.int32),
+    moff: wp.array(dtype=wp.int32),
+    M: wp.array(dtype=Any),
+    rp: wp.array(dtype=wp.float64),
+    tp: wp.array(dtype=wp.float64),
+):
+    """tp = M_p rp on rows row0 … of this chunk (M_p lower, packed column-major at moff[p])."""
+    t = row0 + wp.tid()
+    p = row_patch[t]
+    o = voff[p]
+    n = voff[p + 1] - o
+    i = t - o
+    a = moff[p] + i  # address of M[i, 0]; column j + 1 starts n − j entries after column j
+    acc = wp.float64(0.0)
+    for j in range(i + 1):
+        acc += wp.float64(M[a]) * rp[o + j]
+        a += n - j - 1
+    tp[t] = acc
+
+
+@wp.kernel
+def patch_upper(
+    row0: wp.int32,
+    idx: wp.array(dtype=wp.int32),
+    s: wp.array(dtype=wp.float64),
+    row_patch: wp.array(dtype=wp.int32),
+    voff: wp.array(dtype=wp.int32),
+    moff: wp.array(dtype=wp.int32),
+    M: wp.array(dtype=Any),
+    tp: wp.array(dtype=wp.float64),
+    z: wp.array(dtype=Any),
+):
+    """z[idx] += s M_pᵀ tp on rows row0 … (M_pᵀ upper, packed column-major after M_p's lower triangle)."""
+    t = row0 + wp.tid()
+    p = row_patch[t]
+    o = voff[p]
+    n = voff[p + 1] - o
+    i = t - o
+    a = moff[p] + n * (n + 1) / 2 + i * (i + 1) / 2 + i  # address of Mᵀ[i, i]; column j + 1 starts j + 1 later
+    acc = wp.float64(0.0)
+    for j in range(i, n):
+        acc += wp.float64(M[a]) * tp[o + j]
+        a += j + 1
     wp.atomic_add(z, idx[t], type(z[0])(s[t] * acc))
 
 
@@ -135,6 +197,10 @@ def _register_overloads() -> None:
             wp.overload(cast_copy, {"src": wp.array(dtype=TB), "dst": a1})
             wp.overload(patch_apply, {"row0": wp.int32, "idx": i1, "s": d1, "row_patch": i1, "voff": i1, "moff": i1,
                                       "B": wp.array(dtype=TB), "rp": d1, "z": a1})
+            wp.overload(patch_upper, {"row0": wp.int32, "idx": i1, "s": d1, "row_patch": i1, "voff": i1, "moff": i1,
+                                      "M": wp.array(dtype=TB), "tp": d1, "z": a1})
+        wp.overload(patch_lower, {"row0": wp.int32, "row_patch": i1, "voff": i1, "moff": i1, "M": a1, "rp": d1,
+                                  "tp": d1})
 
 
 _register_overloads()

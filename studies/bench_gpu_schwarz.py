@@ -38,6 +38,9 @@ ALL_VARIANTS = {
     "box600-ov2": {"target_dofs": 600, "overlap": 2.0},
     "box1000-ov2": {"target_dofs": 1000, "overlap": 2.0},
     "box1000-ov3": {"target_dofs": 1000, "overlap": 3.0},
+    # the same patches stored as dense inverses B_p instead of inverse Cholesky factors M_p (B_p = M_pᵀM_p)
+    "box1000-ov2-inverse": {"target_dofs": 1000, "overlap": 2.0, "patch_form": "inverse"},
+    "box1000-ov3-inverse": {"target_dofs": 1000, "overlap": 3.0, "patch_form": "inverse"},
     "box1300-ov4.5": {"target_dofs": 1300, "overlap": 4.5},  # the recipe (≈ 11 GB float64 at 300k DOF)
     "box150-ov2": {"target_dofs": 150, "overlap": 2.0},
     "box300-ov3": {"target_dofs": 300, "overlap": 3.0},

@@ -6,31 +6,37 @@
 Every variant is the host ``schwarz`` preconditioner (default boxes 1300 DOF,
 overlap 4.5 l_c) post-processed from the outside (nothing of warpfibre is
 changed); the inclusion is the segment family ``INCLUSION`` of the network,
-its DOFs Γ those of the inclusion's nodes, its band B the DOFs of the nodes
-within ``overlap`` l_c (periodic minimum image) of an inclusion node:
+its DOFs Γ those of the inclusion's nodes; a region is ``band`` (the DOFs of
+the nodes within --radius = 4.5 l_c, periodic minimum image, of an inclusion
+node), ``r<N>`` (within N l_c), ``patches`` (the Schwarz patches holding Γ),
+``full`` (all DOFs) or ``raw`` (Γ only). Variants (grammar: ``make_variant``):
 
 * ``gdsw`` / ``geneo``: the plain preconditioner (the baselines);
-* ``incl-patch``: one extra additive patch B (sparse LU, ``schwarz._factor``)
-  appended to the patches; ``incl-patch-hop2``: the patch = inclusion nodes
-  and their graph neighbours up to 2 hops;
-* ``incl-rbm-raw``: the inclusion's 3 rigid-body modes on Γ (``Schwarz._modes``)
-  appended to Φ, K_c = ΦᵀKΦ re-formed (``schwarz.coarse_matrix``) and
-  refactorised; ``incl-rbm-band``: the modes extended discrete-harmonically
-  into B \\ Γ (zero outside B); ``incl-rbm-full``: extended into all other DOFs
-  (one factorisation of K over the non-inclusion DOFs: a direct solve's cost);
+* ``incl-patch[-<region>]``: one extra additive patch (default: band; sparse
+  LU, ``schwarz._factor``) appended to the patches (the apply is Σ patches +
+  coarse); ``incl-patch-hop2``: the inclusion nodes and their graph neighbours
+  up to 2 hops;
+* ``incl-rbm-<region>``: the inclusion's 3 rigid-body modes on Γ
+  (``Schwarz._modes``) extended discrete-harmonically into region \\ Γ (zero
+  outside; ``full``: one factorisation of K over the non-inclusion DOFs, a
+  direct solve's cost) appended to Φ, K_c = ΦᵀKΦ re-formed
+  (``schwarz.coarse_matrix``) and refactorised;
+* ``incl-dofs-<region>``: the same with every Γ DOF as a column (|Γ| columns:
+  K_c then holds the inclusion's Schur complement on that region);
 * ``incl-patch+rbm``: ``incl-patch`` and ``incl-rbm-band`` together;
-* ``incl-schur``, ``incl-schur-band``, ``incl-defl-rbm``: a first, exact
+* ``incl-schur[-<region>]``, ``incl-defl-rbm-<region>``: a first, exact
   multiplicative step on a space W — the balancing (BNN) form
   z = Q r + (I − QK) M⁻¹ (I − KQ) r, Q = W (WᵀKW)⁻¹ Wᵀ (SPD, two extra K·v per
-  apply), with W the identity on Γ, the identity on B, or the 3 rigid modes
-  extended into B;
+  apply), with W the identity on Γ (on the region), or the 3 rigid modes
+  extended into the region;
 * ``geneo+…``: the same post-processing of the ``geneo`` preconditioner.
 
 Cases: ``voronoi`` / ``mikado`` = studies/bench_gpu_schwarz.build_case(small=True)
 (Voronoi 2000 seeds ≈ 12k DOF, κ_i/κ = 1e11, μ_i/μ = 1e3, L_i = 0.45 W;
 Mikado L/l_c = 43.5, W = 2.2 L ≈ 20.7k DOF, κ_i/κ = 1e13); ``voronoi-hard``:
 the same Voronoi with κ_i/κ = 1e13, μ_i/μ = 1e6; ``voronoi48k``: 8000 seeds
-(≈ 48k DOF), the ``voronoi`` parameters. Per case: the direct solve (the Π
+(≈ 48k DOF), the ``voronoi`` parameters (``voronoi24k`` 4000 seeds; ``voronoi96k``
+16000 seeds, not run by default). Per case: the direct solve (the Π
 referee), the ``gdsw`` iterations on the same network without the inclusion
 (how much the inclusion costs at all), then per variant setup seconds (base +
 extra), the extra patch / coarse sizes, apply time (median of --n-apply),
@@ -69,23 +75,29 @@ GAMMA = 1e-5
 RTOL = 1e-8
 MAXITER = 3000
 
-CASES = "voronoi,voronoi-hard,mikado,voronoi48k"
+CASES = "voronoi,voronoi-hard,mikado,voronoi24k,voronoi48k"
 # case -> (generator, size, l_b/l_c, κ_i/κ, μ_i/μ, L_i/l_c cap); voronoi / mikado are build_case(small=True)
 CASE_PARAMS = {
     "voronoi": ("voronoi", 2_000, 1e-3, 1e11, 1e3, 170.0),
     "voronoi-hard": ("voronoi", 2_000, 1e-3, 1e13, 1e6, 170.0),
     "mikado": ("mikado", 2.2, 1e-4, 1e13, 1e3, 180.0),
+    "voronoi24k": ("voronoi", 4_000, 1e-3, 1e11, 1e3, 170.0),
     "voronoi48k": ("voronoi", 8_000, 1e-3, 1e11, 1e3, 170.0),
+    "voronoi96k": ("voronoi", 16_000, 1e-3, 1e11, 1e3, 170.0),  # not in the default --cases
 }
-GDSW_VARIANTS = ["gdsw", "incl-patch", "incl-patch-hop2", "incl-rbm-raw", "incl-rbm-band", "incl-rbm-full",
-                 "incl-patch+rbm", "incl-schur", "incl-schur-band", "incl-defl-rbm"]
-GENEO_VARIANTS = ["geneo", "geneo+incl-patch", "geneo+incl-rbm-band", "geneo+incl-schur-band"]
-ALL_VARIANTS = GDSW_VARIANTS + GENEO_VARIANTS
+GDSW_VARIANTS = ["gdsw", "incl-patch", "incl-patch-hop2", "incl-rbm-raw", "incl-rbm-band", "incl-rbm-r10",
+                 "incl-rbm-patches", "incl-rbm-full", "incl-dofs-band", "incl-dofs-r10", "incl-dofs-full",
+                 "incl-patch+rbm", "incl-schur", "incl-schur-band", "incl-defl-rbm-band", "incl-defl-rbm-full"]
+GENEO_VARIANTS = ["geneo", "geneo+incl-patch", "geneo+incl-rbm-band", "geneo+incl-rbm-full", "geneo+incl-dofs-r10",
+                  "geneo+incl-schur-band"]
+ALL_VARIANTS = GDSW_VARIANTS + GENEO_VARIANTS  # examples; make_variant parses the grammar
 DEFAULT_VARIANTS = {  # per case (geneo only where it is the recommended coarse space: Mikado)
     "voronoi": GDSW_VARIANTS,
     "voronoi-hard": GDSW_VARIANTS,
     "mikado": GDSW_VARIANTS + GENEO_VARIANTS,
-    "voronoi48k": [v for v in GDSW_VARIANTS if v != "incl-patch-hop2"],
+    "voronoi24k": GDSW_VARIANTS,
+    "voronoi48k": GDSW_VARIANTS,
+    "voronoi96k": [v for v in GDSW_VARIANTS if v != "incl-dofs-full"],  # |Γ| full-domain solves: too slow
 }
 
 
@@ -109,7 +121,7 @@ def _ensure_kernels():
 
 
 # ---------------------------------------------------------------------------- cases
-def build(name: str, inclusion: bool = True):
+def build(name: str, inclusion: bool = True, seed: int = 1):
     """(model, info) of a case (``voronoi`` / ``mikado``: as bench_gpu_schwarz.build_case(small=True))."""
     from warpfibre.geometry import mikado, n_fibres_for, network_stats, voronoi
     from warpfibre.model import build_model
@@ -119,20 +131,20 @@ def build(name: str, inclusion: bool = True):
     if name in ("voronoi", "mikado") and inclusion:
         from bench_gpu_schwarz import build_case
 
-        return build_case(name, small=True)
+        return build_case(name, small=True, seed=seed)
     gen, size, lbr, k_ratio, mu_ratio, li_cap = CASE_PARAMS[name]
     t = time.perf_counter()
     if gen == "voronoi":
-        base = voronoi(n_seeds=size, width=1.0, seed=1)
+        base = voronoi(n_seeds=size, width=1.0, seed=seed)
     else:
-        base = mikado(n_fibres_for(43.5, size), length=1.0, width=size, seed=1)
+        base = mikado(n_fibres_for(43.5, size), length=1.0, width=size, seed=seed)
     lc = network_stats(base).l_c
     li = min(li_cap * lc, 0.45 * base.width)
     mu = 1.0
     kappa = mu * (lbr * lc) ** 2
     net = base.with_inclusion(length=li, angle=np.pi / 4, mu=mu_ratio * mu, kappa=k_ratio * kappa) if inclusion else base
     model = build_model(net, mu, kappa)
-    info = dict(case=name, n_dof=model.n_dof, n_segments=model.n_segments, l_c=lc, W_over_lc=base.width / lc,
+    info = dict(case=name, seed=seed, n_dof=model.n_dof, n_segments=model.n_segments, l_c=lc, W_over_lc=base.width / lc,
                 L_i_over_lc=li / lc, kappa_i_over_kappa=k_ratio, mu_i_over_mu=mu_ratio, lb_over_lc=lbr,
                 build_seconds=time.perf_counter() - t)
     return model, info
@@ -149,7 +161,7 @@ def assemble(model):
 
 # ---------------------------------------------------------------------------- inclusion geometry
 class Inclusion:
-    """DOF sets of the inclusion: Γ (its nodes' DOFs), the band B (within ``radius`` l_c), hop sets."""
+    """DOF sets of the inclusion: Γ (its nodes' DOFs), bands within r l_c of it, graph-hop sets."""
 
     def __init__(self, model, radius_lc: float):
         from warpfibre.geometry.network import INCLUSION
@@ -166,19 +178,24 @@ class Inclusion:
             raise ValueError("the network has no inclusion segments")
         self.nodes = np.unique(net.segments[inc].ravel())
         self.gamma = self.dofs_of(self.nodes)
-        # band: nodes within radius·l_c of an inclusion node (periodic minimum image)
-        near = np.zeros(net.n_nodes, dtype=bool)
-        for i in range(0, self.nodes.size, 64):
-            d = _periodic_delta(net.nodes[None, :, :] - net.nodes[self.nodes[i:i + 64], None, :], net.box, net.periodic)
-            near |= (np.hypot(d[..., 0], d[..., 1]) <= radius_lc * self.lc).any(axis=0)
-        self.band_nodes = np.flatnonzero(near)
-        self.band = self.dofs_of(self.band_nodes)
+        # distance (in l_c, periodic minimum image) of every node to the nearest inclusion node
+        dmin = np.full(net.n_nodes, np.inf)
+        for i in range(0, self.nodes.size, 32):
+            d = _periodic_delta(net.nodes[None, :, :] - net.nodes[self.nodes[i:i + 32], None, :], net.box, net.periodic)
+            dmin = np.minimum(dmin, np.hypot(d[..., 0], d[..., 1]).min(axis=0))
+        self.dist_lc = dmin / self.lc
+        self.radius = radius_lc
+        self.band = self.within(radius_lc)
         seg = net.segments
         self.adj = sp.coo_matrix((np.ones(2 * len(seg)), (np.r_[seg[:, 0], seg[:, 1]], np.r_[seg[:, 1], seg[:, 0]])),
                                  shape=(net.n_nodes, net.n_nodes)).tocsr()
 
     def dofs_of(self, nodes) -> np.ndarray:
         return np.flatnonzero(np.isin(self.node, nodes))
+
+    def within(self, radius_lc: float) -> np.ndarray:
+        """DOFs of the nodes within ``radius_lc`` l_c of an inclusion node."""
+        return self.dofs_of(np.flatnonzero(self.dist_lc <= radius_lc))
 
     def hops(self, h: int) -> np.ndarray:
         m = np.zeros(self.adj.shape[0], dtype=bool)
@@ -196,22 +213,33 @@ class Inclusion:
                               net.periodic)
         return u
 
+    def region(self, spec: str, P=None) -> np.ndarray | None:
+        """DOFs of ``spec``: raw (None), band (the default radius), r<N> (N l_c), patches (of P meeting Γ), full."""
+        if spec == "raw":
+            return None
+        if spec == "band":
+            return self.band
+        if spec == "full":
+            return np.arange(self.node.size)
+        if spec == "patches":
+            hit = [pd for pd in P.patches if np.intersect1d(pd, self.gamma, assume_unique=True).size]
+            return np.unique(np.concatenate(hit))
+        if spec.startswith("r"):
+            return self.within(float(spec[1:]))
+        raise SystemExit(f"unknown region {spec!r} (raw, band, r<N>, patches, full)")
 
-def extended_modes(k, inc: Inclusion, region: str) -> sp.csc_matrix:
-    """(n, 3) inclusion rigid modes on Γ, extended discrete-harmonically into ``region`` (raw|band|full) \\ Γ."""
+
+def extended(k, inc: Inclusion, u: np.ndarray, region: np.ndarray | None) -> sp.csc_matrix:
+    """(n, c) columns ``u`` on Γ, extended discrete-harmonically into ``region`` \\ Γ (zero elsewhere; None: raw)."""
     from warpfibre.solve.preconditioners.schwarz import _factor
 
     n = k.shape[0]
     g = inc.gamma
-    u = inc.modes()
     rows, vals = [np.repeat(g, u.shape[1])], [u.ravel()]
     cols = [np.tile(np.arange(u.shape[1]), g.size)]
-    if region != "raw":
-        if region == "band":
-            interior = np.setdiff1d(inc.band, g)
-        else:
-            interior = np.setdiff1d(np.arange(n), g)
-        solve = _factor(k[interior][:, interior], f"inclusion {region} extension block of K")
+    if region is not None:
+        interior = np.setdiff1d(region, g)
+        solve = _factor(k[interior][:, interior], "inclusion extension block of K")
         x = -solve(np.asarray(k[interior][:, g] @ u))
         ii, jj = np.nonzero(x)
         rows.append(interior[ii])
@@ -290,35 +318,51 @@ class Balanced:
 
 
 def make_variant(label, bases, k, inc: Inclusion):
-    """(preconditioner, extra setup seconds, extra record) of ``label`` built from the cached base."""
+    """(preconditioner, record with the extra setup seconds) of ``label``, post-processing the cached base.
+
+    Grammar (``geneo+`` prefix: on the geneo base, else on gdsw): ``gdsw`` | ``geneo`` |
+    ``incl-patch[-<region>]`` | ``incl-patch-hop<h>`` | ``incl-rbm-<region>`` (3 rigid modes → Φ) |
+    ``incl-dofs-<region>`` (every Γ DOF → Φ: K_c holds the Schur complement of the inclusion on that
+    region) | ``incl-patch+rbm`` | ``incl-schur`` (exact multiplicative step on Γ) | ``incl-schur-<region>``
+    (on the region's DOFs) | ``incl-defl-rbm-<region>`` (on the rigid modes extended into it), with
+    <region> one of raw, band, r<N>, patches, full (see :meth:`Inclusion.region`).
+    """
     base_kind = "geneo" if label.startswith("geneo") else "gdsw"
     P = bases[base_kind]
     what = label.split("+", 1)[1] if label.startswith("geneo+") else label
     n = k.shape[0]
     t = time.perf_counter()
     rec = {"base": base_kind}
+    parts = what.split("-")
     if what in ("gdsw", "geneo"):
         Q = P
-    elif what == "incl-patch":
-        Q = with_patch(P, k, inc.band, "inclusion band")
-        rec["extra_patch_dofs"] = int(inc.band.size)
-    elif what == "incl-patch-hop2":
-        d = inc.hops(2)
-        Q = with_patch(P, k, d, "inclusion + 2 hops")
-        rec["extra_patch_dofs"] = int(d.size)
-    elif what in ("incl-rbm-raw", "incl-rbm-band", "incl-rbm-full"):
-        Q = with_coarse(P, k, extended_modes(k, inc, what.rsplit("-", 1)[1]), what)
     elif what == "incl-patch+rbm":
-        Q = with_coarse(with_patch(P, k, inc.band, "inclusion band"), k, extended_modes(k, inc, "band"), what)
+        Q = with_coarse(with_patch(P, k, inc.band, "inclusion band"), k, extended(k, inc, inc.modes(), inc.band),
+                        what)
         rec["extra_patch_dofs"] = int(inc.band.size)
+    elif what.startswith("incl-patch-hop"):
+        d = inc.hops(int(what[len("incl-patch-hop"):]))
+        Q = with_patch(P, k, d, what)
+        rec["extra_patch_dofs"] = int(d.size)
+    elif what.startswith("incl-patch"):
+        d = inc.region(parts[2] if len(parts) > 2 else "band", P)
+        Q = with_patch(P, k, d, what)
+        rec["extra_patch_dofs"] = int(d.size)
+    elif what.startswith("incl-rbm-"):
+        Q = with_coarse(P, k, extended(k, inc, inc.modes(), inc.region(parts[2], P)), what)
+    elif what.startswith("incl-dofs-"):
+        Q = with_coarse(P, k, extended(k, inc, np.eye(inc.gamma.size), inc.region(parts[2], P)), what)
     elif what == "incl-schur":
         Q = Balanced(P, k, identity_columns(n, inc.gamma), "identity on Γ")
-    elif what == "incl-schur-band":
-        Q = Balanced(P, k, identity_columns(n, inc.band), "identity on B")
-    elif what == "incl-defl-rbm":
-        Q = Balanced(P, k, extended_modes(k, inc, "band"), "rigid modes extended into B")
+    elif what.startswith("incl-schur-"):
+        d = inc.region(parts[2], P)
+        Q = Balanced(P, k, identity_columns(n, d), f"identity on {parts[2]}")
+        rec["extra_patch_dofs"] = int(d.size)
+    elif what.startswith("incl-defl-rbm-"):
+        Q = Balanced(P, k, extended(k, inc, inc.modes(), inc.region(parts[3], P)),
+                     f"rigid modes extended into {parts[3]}")
     else:
-        raise SystemExit(f"unknown variant {label!r} ({ALL_VARIANTS})")
+        raise SystemExit(f"unknown variant {label!r} (e.g. {ALL_VARIANTS})")
     rec["extra_setup_seconds"] = 0.0 if Q is P else time.perf_counter() - t
     rec["setup_seconds"] = P.setup_seconds + rec["extra_setup_seconds"]
     return Q, rec
@@ -334,7 +378,8 @@ def measure(label, Q, op, k, f, pi_d, n_apply, rec):
                 "phi_nnz": 0 if Q.phi is None else int(Q.phi.nnz), "n_patches": len(Q.patches)})
     r = op.asarray(np.random.default_rng(0).standard_normal(op.n))
     z = op.zeros()
-    Q.apply(r, z)
+    for _ in range(3):  # warm
+        Q.apply(r, z)
     rec["apply_seconds"] = median_time(lambda: Q.apply(r, z), n_apply)
     t = time.perf_counter()
     w, info = solve_pcg(op, GAMMA, rtol=RTOL, precond=Q, maxiter=MAXITER)
@@ -351,7 +396,8 @@ def run_case(name, args, results, write):
 
     from warpfibre.solve.preconditioners import build_preconditioner
 
-    model, rec = build(name)
+    model, rec = build(name, seed=args.seed)
+    rec.setdefault("seed", args.seed)
     results.append(rec)
     log(f"[{name}] n_dof={rec['n_dof']} built in {rec['build_seconds']:.1f}s")
     op, k, f = assemble(model)
@@ -365,7 +411,7 @@ def run_case(name, args, results, write):
     write()
     if args.no_inclusion_ref:  # how many iterations the inclusion costs at all
         try:
-            m0, _ = build(name, inclusion=False)
+            m0, _ = build(name, inclusion=False, seed=args.seed)
             op0, k0, f0 = assemble(m0)
             ref0: dict = {}
             _, pi0 = direct_reference(k0, f0, ref0, m0.dof_coordinates())
@@ -408,7 +454,7 @@ def to_markdown(meta, results) -> str:
             continue
         d = r.get("direct", {})
         ic = r.get("inclusion", {})
-        out.append(f"**{r['case']}**: n_dof {r['n_dof']}, W/l_c {r['W_over_lc']:.0f}, L_i/l_c {r['L_i_over_lc']:.0f}, "
+        out.append(f"**{r['case']}** (seed {r.get('seed', 1)}): n_dof {r['n_dof']}, W/l_c {r['W_over_lc']:.0f}, L_i/l_c {r['L_i_over_lc']:.0f}, "
                    f"κ_i/κ {r['kappa_i_over_kappa']:.0e}, μ_i/μ {r['mu_i_over_mu']:.0e}, l_b/l_c {r['lb_over_lc']:g}; "
                    f"inclusion {ic.get('nodes')} nodes, |Γ| {ic.get('gamma_dofs')} DOF, |B| {ic.get('band_dofs')} DOF; "
                    f"direct ({d.get('method', '?')}) factor {fmt(d.get('factor_seconds'))} s + solve "
@@ -433,15 +479,13 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="out/bench_inclusion_deflation")
     ap.add_argument("--cases", default=CASES, help=f"comma-separated of {list(CASE_PARAMS)}")
-    ap.add_argument("--variants", default="", help=f"comma-separated of {ALL_VARIANTS} (default: per case)")
+    ap.add_argument("--variants", default="", help=f"comma-separated labels (grammar: make_variant; e.g. {ALL_VARIANTS}; default: per case)")
     ap.add_argument("--radius", type=float, default=4.5, help="inclusion band radius in l_c (default: the overlap)")
-    ap.add_argument("--n-apply", type=int, default=10)
+    ap.add_argument("--seed", type=int, default=1, help="geometry seed (build_case's default: 1)")
+    ap.add_argument("--n-apply", type=int, default=20)
     ap.add_argument("--no-inclusion-ref", action=argparse.BooleanOptionalAction, default=True,
                     help="also run gdsw on the same network without the inclusion")
     args = ap.parse_args()
-    for v in filter(None, args.variants.split(",")):
-        if v.strip() not in ALL_VARIANTS:
-            raise SystemExit(f"--variants: unknown variant {v!r} ({ALL_VARIANTS})")
     _ensure_kernels()
     import warp as wp
 

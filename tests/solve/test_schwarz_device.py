@@ -1,12 +1,14 @@
 """Device Schwarz (``schwarz_device``): same operator as host Schwarz, Warp kernels only, CPU backend here.
 
-* its apply equals the host-numpy evaluation of the same dense inverses to 1e-12
+* its apply equals the host-numpy evaluation of the same dense inverses (or
+  inverse Cholesky factors, ``patch_form="cholesky"``, the default) to 1e-12
   (the kernels are right) and host Schwarz's sparse-LU apply to what the patch
   conditioning allows (1e-12 on a mild network, ≤ 1e-9 on the hard ones: two
   exact float64 solvers of one patch matrix differ by ~cond·eps there);
 * PCG with it passes the hard cases of test_hard_cases.py (same referee) in
   about the host iteration count; float32 patch storage still converges at
-  κ_i/κ = 1e13; floppy networks are detected in the setup.
+  κ_i/κ = 1e13, and float32 inverse Cholesky factors keep the preconditioner
+  positive definite; floppy networks are detected in the setup.
 """
 
 from __future__ import annotations
@@ -42,13 +44,19 @@ def pre(refs):
 
 
 def _host_reference_apply(P: SchwarzDevice, k, r):
-    """z from P's own dense inverses, evaluated with numpy (what the kernels must reproduce)."""
-    from warpfibre.solve.preconditioners.schwarz_device import dense_inverses
+    """z from P's own dense inverses or inverse Cholesky factors, evaluated with numpy (what the kernels must
+    reproduce)."""
+    from warpfibre.solve.preconditioners.schwarz_device import dense_inverses, inverse_factors
 
-    B, S = dense_inverses(k, P.patches)
     z = np.zeros_like(r)
-    for pd, b, s in zip(P.patches, B, S):
-        z[pd] += s * (b @ (s * r[pd]))
+    if P.patch_form == "inverse":
+        B, S = dense_inverses(k, P.patches)
+        for pd, b, s in zip(P.patches, B, S):
+            z[pd] += s * (b @ (s * r[pd]))
+    else:
+        M, S = inverse_factors(k, P.patches)
+        for pd, m, s in zip(P.patches, M, S):
+            z[pd] += s * (m.T @ (m @ (s * r[pd])))
     if P.phi is not None:
         cinv = P.cinv.numpy().reshape(P.nc, P.nc)  # the dense coarse inverse (its accuracy: vs host below)
         z += P.phi @ (cinv @ (P.phi.T @ r))
@@ -59,11 +67,12 @@ def _rand(n, seed=0):
     return np.random.default_rng(seed).standard_normal(n)
 
 
+@pytest.mark.parametrize("form", ["cholesky", "inverse"])
 @pytest.mark.parametrize("name", ["incl_mu1e6_k1e13", "mikado_hinged"])
-def test_apply_matches_host(refs, pre, name):
+def test_apply_matches_host(refs, pre, name, form):
     model, op, k, *_ = refs(name)
-    Pd, Ph = pre(name), pre(name, "schwarz")
-    assert Pd.on_device and Pd.kind == "schwarz_device"
+    Pd, Ph = pre(name, patch_form=form), pre(name, "schwarz")
+    assert Pd.on_device and Pd.kind == "schwarz_device" and Pd.patch_form == form
     r = _rand(model.n_dof)
     z = op.zeros()
     Pd.apply(op.asarray(r), z)
@@ -134,6 +143,38 @@ def test_iterations_like_host(refs, pre, name):
     assert abs(its["schwarz_device"] - its["schwarz"]) <= max(3, 0.1 * its["schwarz"]), its
 
 
+def _stored_patch_operator(P: SchwarzDevice, p: int) -> np.ndarray:
+    """B_p as the kernels see it, rebuilt in float64 from P's stored (possibly float32) chunk entries."""
+    n = int(P._voff_np[p + 1] - P._voff_np[p])
+    c = int(np.searchsorted([ch[0] for ch in P.chunks], P._voff_np[p], side="right") - 1)
+    flat = P.chunks[c][2].numpy()[int(P._moff_np[p]):].astype(np.float64)
+    if P.patch_form == "inverse":
+        return flat[: n * n].reshape(n, n, order="F")
+    m = np.zeros((n, n))
+    m.T[np.triu_indices(n)] = flat[: n * (n + 1) // 2]  # M's lower triangle, column-major
+    mt = np.zeros((n, n))
+    mt[np.tril_indices(n)] = flat[n * (n + 1) // 2 : n * (n + 1)]  # Mᵀ's upper triangle, column-major, read as M
+    assert np.array_equal(m, mt)  # both triangles hold the same M
+    return m.T @ m
+
+
+def test_float32_cholesky_factors_stay_positive_definite(refs, pre):
+    """MᵀM with M = L⁻¹ rounded to float32 is positive definite by construction: every stored patch operator
+    of a κ_i/κ = 1e13 case (1,250-DOF patches) has no eigenvalue ≤ 0 and matches float64 to float32 accuracy
+    in energy. (The float32 *inverse* form of the same patches has eigenvalues down to -2e-8 λ_max: PCG
+    breaks down with it on larger networks.)"""
+    name = "incl_mu1e6_k1e13"
+    model, op, k, *_ = refs(name)
+    P32, P64 = (build_preconditioner(op, "schwarz_device", k=k, target_dofs=1000, patch_precision=pp)
+                for pp in ("float32", "float64"))
+    rng = np.random.default_rng(4)
+    for p in range(len(P32.patches)):
+        b32, b64 = _stored_patch_operator(P32, p), _stored_patch_operator(P64, p)
+        assert np.linalg.eigvalsh(b32).min() > 0, p
+        x = rng.standard_normal(b64.shape[0])
+        assert abs(x @ (b32 - b64) @ x) <= 1e-3 * (x @ b64 @ x), p
+
+
 def test_float32_patches_at_hard_contrast(refs, pre):
     """float32 patch inverses (float64 CG) at κ_i/κ = 1e13 still pass the hard-case referee (Π within
     1e-10·|Π|, parts within 1e-6·H); in H they are ~3× the float64 Π floor off (docs/solver.md)."""
@@ -155,3 +196,5 @@ def test_auto_and_options(refs):
         build_preconditioner(op, "schwarz_device", k=k, max_bytes=1e3)
     with pytest.raises(InputError, match="patch_precision"):
         build_preconditioner(op, "schwarz_device", k=k, patch_precision="float16")
+    with pytest.raises(InputError, match="patch_form='lu'"):
+        build_preconditioner(op, "schwarz_device", k=k, patch_form="lu")

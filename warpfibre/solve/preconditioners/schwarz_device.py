@@ -56,12 +56,12 @@ def box_dofs_for_patch(model, patch_dof: float, overlap: float) -> int:
     return max(8, int(round(rho * side * side)))
 
 
-def dense_inverses(k: sp.csr_matrix, patches: list[np.ndarray]) -> tuple[list[np.ndarray], list[np.ndarray]]:
-    """Scaled dense inverses B_p = (S K_pp S)⁻¹ (symmetric) and scales s_p = diag(K_pp)^-½, batched by size class."""
+def _scaled_batches(k: sp.csr_matrix, patches: list[np.ndarray], S: list):
+    """Yield (members, A, L): batches of scaled patch matrices S K_pp S (padded with identity to a size class)
+    and their batched Cholesky factors; fills ``S[p]`` = diag(K_pp)^-½. Not SPD, or a pivot² ≤ 1e-14 →
+    ``NetworkCannotBearShear("mechanism")`` naming the patch."""
     n_p = np.array([p.size for p in patches])
     cls = -(-n_p // PAD) * PAD
-    B: list = [None] * len(patches)
-    S: list = [None] * len(patches)
     for c in np.unique(cls):
         members = np.flatnonzero(cls == c)
         per = max(1, MAX_BATCH_BYTES // (8 * int(c) * int(c)))
@@ -93,13 +93,55 @@ def dense_inverses(k: sp.csr_matrix, patches: list[np.ndarray]) -> tuple[list[np
                     if not ok:
                         raise NetworkCannotBearShear("mechanism", f"patch {p} of K is (numerically) singular "
                                                      f"(zero-energy modes)")
-            del L
-            inv = np.linalg.inv(A)
-            for q, p in enumerate(batch):
-                m = patches[p].size
-                bq = inv[q, :m, :m]
-                B[p] = 0.5 * (bq + bq.T)
+            yield batch, A, L
+
+
+def dense_inverses(k: sp.csr_matrix, patches: list[np.ndarray]) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Scaled dense inverses B_p = (S K_pp S)⁻¹ (symmetric) and scales s_p = diag(K_pp)^-½, batched by size class."""
+    B: list = [None] * len(patches)
+    S: list = [None] * len(patches)
+    for batch, A, _ in _scaled_batches(k, patches, S):
+        inv = np.linalg.inv(A)
+        for q, p in enumerate(batch):
+            m = patches[p].size
+            bq = inv[q, :m, :m]
+            B[p] = 0.5 * (bq + bq.T)
     return B, S
+
+
+def inverse_factors(k: sp.csr_matrix, patches: list[np.ndarray]) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Inverse Cholesky factors M_p = L_p⁻¹ (lower; S K_pp S = L_p L_pᵀ, so B_p = M_pᵀ M_p) and the scales s_p."""
+    from scipy.linalg.lapack import dtrtri
+
+    M: list = [None] * len(patches)
+    S: list = [None] * len(patches)
+    for batch, _, L in _scaled_batches(k, patches, S):
+        for q, p in enumerate(batch):
+            m = patches[p].size
+            mq, info = dtrtri(L[q, :m, :m], lower=1)
+            if info != 0:
+                raise NetworkCannotBearShear("mechanism", f"patch {p} of K: singular Cholesky factor")
+            M[p] = np.tril(mq)
+    return M, S
+
+
+PATCH_FORMS = ("cholesky", "inverse")
+
+
+def patch_entries(form: str, n: np.ndarray) -> np.ndarray:
+    """Stored entries per patch of ``n`` rows: n² (inverse) or n(n + 1) (two packed triangles)."""
+    n = np.asarray(n, dtype=np.int64)
+    return n * n if form == "inverse" else n * (n + 1)
+
+
+def patch_blocks(k: sp.csr_matrix, patches: list[np.ndarray], form: str) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Per patch the flat float64 array the kernels read (layout: kernels/schwarz.py) and the scales s_p."""
+    if form == "inverse":
+        B, S = dense_inverses(k, patches)
+        return [b.ravel(order="F") for b in B], S
+    M, S = inverse_factors(k, patches)
+    # M's lower triangle column-major = Mᵀ's upper triangle row-major; Mᵀ's upper column-major = M's lower row-major
+    return [np.concatenate([m.T[np.triu_indices(m.shape[0])], m[np.tril_indices(m.shape[0])]]) for m in M], S
 
 
 def _csr_arrays(m: sp.spmatrix, device) -> tuple:
@@ -131,6 +173,7 @@ class SchwarzDevice(Preconditioner):
         merge_length: float = 1e-2,
         boxes: tuple[int, int] | None = None,
         patch_precision: str = "float64",
+        patch_form: str = "cholesky",
         coarse_dense_max: int = 8192,
         max_bytes: float | None = None,
         **coarse_options,
@@ -138,6 +181,9 @@ class SchwarzDevice(Preconditioner):
         super().__init__(k.shape[0])
         if patch_precision not in ("float64", "float32"):
             raise InputError(f"patch_precision={patch_precision!r}: must be 'float64' or 'float32'")
+        if patch_form not in PATCH_FORMS:
+            raise InputError(f"patch_form={patch_form!r}: must be one of {', '.join(map(repr, PATCH_FORMS))}")
+        self.patch_form = patch_form
         t0 = time.perf_counter()
         if patch_dof is not None:
             if not (patch_dof > 0):
@@ -158,7 +204,8 @@ class SchwarzDevice(Preconditioner):
         self.patch_precision = patch_precision
         n_p = np.array([p.size for p in self.patches], dtype=np.int64)
         itemsize = 8 if patch_precision == "float64" else 4
-        nbytes = int((n_p * n_p).sum()) * itemsize
+        entries = patch_entries(patch_form, n_p)
+        nbytes = int(entries.sum()) * itemsize
         if max_bytes is None:
             dev = wp.get_device(device)
             max_bytes = 0.6 * dev.total_memory if dev.is_cuda else 16e9
@@ -166,9 +213,9 @@ class SchwarzDevice(Preconditioner):
             raise InputError(f"schwarz_device: the dense patch inverses need {nbytes / 1e9:.2f} GB > max_bytes="
                              f"{max_bytes / 1e9:.2f} GB; use a smaller patch_dof/target_dofs or overlap")
 
-        # ---- patch level: batched dense inverses (host), one upload
+        # ---- patch level: batched dense inverses or inverse Cholesky factors (host), one upload
         t1 = time.perf_counter()
-        B, S = dense_inverses(k, self.patches)
+        B, S = patch_blocks(k, self.patches, patch_form)
         t_inv = time.perf_counter() - t1
         t2 = time.perf_counter()
         np_t = np.float64 if patch_precision == "float64" else np.float32
@@ -180,21 +227,22 @@ class SchwarzDevice(Preconditioner):
         self.row_patch = wp.array(np.repeat(np.arange(n_p.size), n_p).astype(np.int32), dtype=wp.int32, device=device)
         self.voff = wp.array(voff.astype(np.int32), dtype=wp.int32, device=device)
         self.rp = wp.zeros(self.rows, dtype=wp.float64, device=device)
+        self.tp = wp.zeros(self.rows, dtype=wp.float64, device=device) if patch_form == "cholesky" else None
         # chunks of consecutive patches, each ≤ CHUNK_BYTES: (first row, rows, B array)
         self.chunks = []
         moff = np.zeros(n_p.size, dtype=np.int64)
         p0 = 0
         while p0 < n_p.size:
             p1, size = p0, 0
-            while p1 < n_p.size and (p1 == p0 or (size + n_p[p1] ** 2) * itemsize <= CHUNK_BYTES):
+            while p1 < n_p.size and (p1 == p0 or (size + entries[p1]) * itemsize <= CHUNK_BYTES):
                 moff[p1] = size
-                size += int(n_p[p1] ** 2)
+                size += int(entries[p1])
                 p1 += 1
-            flat = np.concatenate([B[p].ravel(order="F") for p in range(p0, p1)]).astype(np_t)
+            flat = np.concatenate([B[p] for p in range(p0, p1)]).astype(np_t)
             self.chunks.append((int(voff[p0]), int(voff[p1] - voff[p0]), wp.array(flat, dtype=wp_t, device=device)))
             p0 = p1
         self._voff_np, self._moff_np = voff, moff  # host copies: updated_schwarz_device finds a patch's slot
-        if moff.max(initial=0) + (n_p.max(initial=0) ** 2) >= 2**31:
+        if moff.max(initial=0) + entries.max(initial=0) >= 2**31:
             raise InputError("schwarz_device: a patch inverse chunk exceeds int32 indexing")
         self.moff = wp.array(moff.astype(np.int32), dtype=wp.int32, device=device)
         del B
@@ -230,7 +278,7 @@ class SchwarzDevice(Preconditioner):
             "boxes": f"{self.box_grid[0]} x {self.box_grid[1]} (target {target_dofs} DOF/box"
             + (f", patch_dof {patch_dof:g})" if patch_dof is not None else ")"),
             "patch DOFs": f"{n_p.size} patches, mean {n_p.mean():.0f}, max {n_p.max()} (overlap {overlap} l_c)",
-            "patch inverses": f"{patch_precision}, {nbytes / 1e6:.1f} MB in {len(self.chunks)} chunk(s)",
+            "patch inverses": f"{patch_form} form, {patch_precision}, {nbytes / 1e6:.1f} MB in {len(self.chunks)} chunk(s)",
             "coarse": f"{coarse}: {self.nc} vectors ({100 * self.nc / self.n:.1f}% of DOFs), "
             + ("dense inverse on device" if self.coarse_on_device else "host sparse LU (n_c-vectors over the bus)")
             + (f", Φ nnz {self.phi.nnz}" if self.phi is not None else ""),
@@ -259,8 +307,14 @@ class SchwarzDevice(Preconditioner):
         z.zero_()
         wp.launch(K.patch_gather, dim=self.rows, inputs=[self.idx, self.scale, r, self.rp], device=dev)
         for row0, rows, B in self.chunks:
-            wp.launch(K.patch_apply, dim=rows, inputs=[row0, self.idx, self.scale, self.row_patch, self.voff,
-                                                       self.moff, B, self.rp, z], device=dev)
+            if self.patch_form == "inverse":
+                wp.launch(K.patch_apply, dim=rows, inputs=[row0, self.idx, self.scale, self.row_patch, self.voff,
+                                                           self.moff, B, self.rp, z], device=dev)
+            else:
+                wp.launch(K.patch_lower, dim=rows, inputs=[row0, self.row_patch, self.voff, self.moff, B, self.rp,
+                                                           self.tp], device=dev)
+                wp.launch(K.patch_upper, dim=rows, inputs=[row0, self.idx, self.scale, self.row_patch, self.voff,
+                                                           self.moff, B, self.tp, z], device=dev)
         if self.phi is None:
             return
         self.rc.zero_()
@@ -296,7 +350,8 @@ class SchwarzDevice(Preconditioner):
         out.patch_bytes = self.patch_bytes * (8 if patch_precision == "float64" else 4) // (
             8 if self.patch_precision == "float64" else 4)
         out.info = dict(self.info)
-        out.info["patch inverses"] = f"{patch_precision} (cast), {out.patch_bytes / 1e6:.1f} MB in {len(out.chunks)} chunk(s)"
+        out.info["patch inverses"] = (f"{self.patch_form} form, {patch_precision} (cast), {out.patch_bytes / 1e6:.1f} MB "
+                                      f"in {len(out.chunks)} chunk(s)")
         out.setup_times = dict(self.setup_times, cast=time.perf_counter() - t0)
         out.applications, out.apply_seconds = 0, 0.0
         return out

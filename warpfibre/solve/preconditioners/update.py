@@ -28,7 +28,7 @@ import scipy.sparse as sp
 
 from ...errors import InputError
 from .schwarz import Schwarz, _factor, coarse_matrix
-from .schwarz_device import SchwarzDevice, dense_inverses
+from .schwarz_device import SchwarzDevice, patch_blocks
 
 
 def changed_dofs(k_old: sp.spmatrix, k_new: sp.spmatrix, rtol: float = 0.0) -> np.ndarray:
@@ -97,7 +97,7 @@ def _updated_device(P: SchwarzDevice, k_old: sp.spmatrix, k_new: sp.spmatrix) ->
     Q = copy.copy(P)
     Q.chunks = list(P.chunks)
     if todo:
-        B, S = dense_inverses(k_new, [P.patches[i] for i in todo])
+        B, S = patch_blocks(k_new, [P.patches[i] for i in todo], P.patch_form)
         scale = P.scale.numpy().copy()  # on the CPU backend .numpy() is a view of P.scale
         starts = np.array([c[0] for c in P.chunks])
         copied: set[int] = set()
@@ -112,7 +112,7 @@ def _updated_device(P: SchwarzDevice, k_old: sp.spmatrix, k_new: sp.spmatrix) ->
                 Q.chunks[c] = (row0, rows, arr)
                 copied.add(c)
             m0 = int(P._moff_np[i])
-            arr[m0 : m0 + b.size].assign(np.ascontiguousarray(b.ravel(order="F")).astype(np_t))
+            arr[m0 : m0 + b.size].assign(b.astype(np_t))
         Q.scale = wp.array(scale, dtype=wp.float64, device=P.device)
     if P.phi is not None and changed.size:
         Q.set_coarse_matrix(coarse_matrix(P.phi, k_new, P.coarse_shift))
