@@ -60,17 +60,19 @@ def log(*a):
     print(*a, flush=True)
 
 
-def build_case(name: str, small: bool, seed: int = 1):
+def build_case(name: str, small: bool, seed: int = 1, size: float | None = None):
+    """(model, info) of the paper-scale case ``name`` (Voronoi 5·10⁴ seeds / Mikado W = 8.3 L), or of its small
+    version (2,000 seeds / W = 2.2 L); ``size`` overrides the seed count (Voronoi) or W/L (Mikado)."""
     from warpfibre.geometry import mikado, n_fibres_for, network_stats, voronoi
     from warpfibre.model import build_model
 
     t = time.perf_counter()
     if name == "voronoi":
-        base = voronoi(n_seeds=2_000 if small else 50_000, width=1.0, seed=seed)
+        base = voronoi(n_seeds=int(size) if size else (2_000 if small else 50_000), width=1.0, seed=seed)
         lc = network_stats(base).l_c
         lbr, k_ratio, li = 1e-3, 1e11, min(170.0 * lc, 0.45 * base.width)
     elif name == "mikado":
-        wl = 2.2 if small else 8.3
+        wl = float(size) if size else (2.2 if small else 8.3)
         base = mikado(n_fibres_for(43.5, wl), length=1.0, width=wl, seed=seed)
         lc = network_stats(base).l_c
         lbr, k_ratio, li = 1e-4, 1e13, min(180.0 * lc, 0.45 * base.width)

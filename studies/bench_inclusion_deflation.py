@@ -54,7 +54,6 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
 import copy  # noqa: E402
-import importlib.util  # noqa: E402
 import json  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
@@ -103,21 +102,6 @@ DEFAULT_VARIANTS = {  # per case (geneo only where it is the recommended coarse 
 
 def log(*a):
     print(*a, flush=True)
-
-
-def _ensure_kernels():
-    """Make ``warpfibre.kernels`` importable when the editable install's mapping points elsewhere."""
-    import warpfibre
-
-    try:
-        import warpfibre.kernels  # noqa: F401
-    except ModuleNotFoundError:
-        spec = importlib.util.spec_from_file_location("warpfibre.kernels", ROOT / "kernels" / "__init__.py",
-                                                      submodule_search_locations=[str(ROOT / "kernels")])
-        mod = importlib.util.module_from_spec(spec)
-        sys.modules["warpfibre.kernels"] = mod
-        spec.loader.exec_module(mod)
-        warpfibre.kernels = mod
 
 
 # ---------------------------------------------------------------------------- cases
@@ -486,7 +470,6 @@ def main() -> None:
     ap.add_argument("--no-inclusion-ref", action=argparse.BooleanOptionalAction, default=True,
                     help="also run gdsw on the same network without the inclusion")
     args = ap.parse_args()
-    _ensure_kernels()
     import warp as wp
 
     from warpfibre.solve.operator import init_warp
