@@ -44,12 +44,14 @@ ALL_VARIANTS = {
     "box1300-ov4.5": {"target_dofs": 1300, "overlap": 4.5},  # the recipe (≈ 11 GB float64 at 300k DOF)
     "box150-ov2": {"target_dofs": 150, "overlap": 2.0},
     "box300-ov3": {"target_dofs": 300, "overlap": 3.0},
+    "box600-ov3": {"target_dofs": 600, "overlap": 3.0},
     # GenEO coarse space (host eigensolves at setup): the Mikado fix; coarse ≈ 6 % of the DOFs, kept dense on the device
     "geneo-box1300-ov4.5": {"target_dofs": 1300, "overlap": 4.5, "coarse": "geneo", "coarse_dense_max": 24000},
     "geneo-box1000-ov3": {"target_dofs": 1000, "overlap": 3.0, "coarse": "geneo", "coarse_dense_max": 24000},
     "geneo-box300-ov3": {"target_dofs": 300, "overlap": 3.0, "coarse": "geneo", "coarse_dense_max": 24000},
 }
-VARIANTS = [(v, ALL_VARIANTS[v]) for v in ("box1000-ov2", "box600-ov2")]  # default at paper scale (time budget)
+# default at paper scale (time budget): the best iterations × bytes of studies/bench_patch_tradeoff.py
+VARIANTS = [(v, ALL_VARIANTS[v]) for v in ("box300-ov3", "box600-ov3")]
 SMALL_VARIANTS = [
     ("box150-ov2", {"target_dofs": 150, "overlap": 2.0}),
     ("box300-ov3", {"target_dofs": 300, "overlap": 3.0}),
