@@ -109,3 +109,31 @@ def test_device_update_matches_a_fresh_device_build_and_leaves_the_original(swee
     Qp.apply(r, zq)
     Fp.apply(r, zf)
     np.testing.assert_allclose(zq.numpy(), zf.numpy(), rtol=1e-9, atol=1e-9 * np.abs(zf.numpy()).max())
+
+
+def test_device_coarse_inverse_low_rank_update(sweep, monkeypatch):
+    """The Woodbury-updated coarse inverse equals a fresh inversion of the new K_c (same Φ) to what
+    K_c's conditioning allows, touches only a few of its rows, and the fallback (fresh inverse) agrees."""
+    import warpfibre.solve.preconditioners.update as upd
+
+    _, op0, k0 = sweep(1e3, 1e11)
+    P0 = build_preconditioner(op0, "schwarz_device", k=k0, **OPTS)
+    _, op1, k1 = sweep(1e-3, 1e11)
+    Q = updated_schwarz(P0, k0, k1)
+    assert "rank-" in Q.info["update"]
+    rank = int(Q.info["update"].split("rank-")[1].split()[0])
+    assert 0 < rank <= upd.LOW_RANK_MAX * P0.nc
+    kc = Q.kc.toarray()
+    fresh = np.linalg.inv(kc)
+    c = Q.cinv_host
+    assert np.abs(kc @ c - np.eye(P0.nc)).max() <= 1e-10 * np.abs(kc).sum(axis=1).max() * np.abs(c).max()
+    r = np.random.default_rng(2).standard_normal(P0.nc)
+    assert np.linalg.norm(c @ r - fresh @ r) <= 1e-8 * np.linalg.norm(fresh @ r)
+    monkeypatch.setattr(upd, "LOW_RANK_MAX", 0.0)  # force the fresh inversion
+    F = updated_schwarz(P0, k0, k1)
+    assert "rank-" not in F.info["update"]
+    x = op1.asarray(np.random.default_rng(3).standard_normal(op1.n))
+    zq, zf = op1.zeros(), op1.zeros()
+    Q.apply(x, zq)
+    F.apply(x, zf)
+    assert np.linalg.norm(zq.numpy() - zf.numpy()) <= 1e-8 * np.linalg.norm(zf.numpy())

@@ -292,14 +292,22 @@ class SchwarzDevice(Preconditioner):
             cinv = dense_inverses(sp.csr_matrix(kc), [np.arange(self.nc)])
             s = cinv[1][0]
             c = cinv[0][0] * s[:, None] * s[None, :]
-            self.cinv = wp.array(np.ascontiguousarray(0.5 * (c + c.T)).ravel(), dtype=wp.float64, device=self.device)
-            self.coarse_on_device, self.coarse_solve = True, None
+            self.set_coarse_inverse(kc, 0.5 * (c + c.T))
         else:
             from .schwarz import _factor
 
             self.coarse_on_device = False
             self.coarse_solve = _factor(kc, "coarse matrix")
         self.on_device = self.coarse_on_device
+
+    def set_coarse_inverse(self, kc: sp.spmatrix, cinv: np.ndarray) -> None:
+        """Use the dense (n_c, n_c) float64 ``cinv`` = K_c⁻¹ of ``kc`` on the device (a host copy is kept for
+        low-rank updates, :func:`~.update.updated_schwarz`)."""
+        self.kc = kc
+        self.cinv_host = np.ascontiguousarray(cinv, dtype=np.float64)
+        self.cinv = wp.array(self.cinv_host.ravel(), dtype=wp.float64, device=self.device)
+        self.coarse_on_device, self.coarse_solve = True, None
+        self.on_device = True
 
     def apply(self, r: wp.array, z: wp.array) -> None:
         K = _kernels()
