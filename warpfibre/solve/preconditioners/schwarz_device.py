@@ -141,7 +141,17 @@ def patch_blocks(k: sp.csr_matrix, patches: list[np.ndarray], form: str) -> tupl
         return [b.ravel(order="F") for b in B], S
     M, S = inverse_factors(k, patches)
     # M's lower triangle column-major = Mᵀ's upper triangle row-major; Mᵀ's upper column-major = M's lower row-major
-    return [np.concatenate([m.T[np.triu_indices(m.shape[0])], m[np.tril_indices(m.shape[0])]]) for m in M], S
+    flat_index: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+    out = []
+    for m in M:
+        n = m.shape[0]
+        if n not in flat_index:
+            iu, il = np.triu_indices(n), np.tril_indices(n)
+            flat_index[n] = (iu[1] * n + iu[0], il[0] * n + il[1])  # into m.ravel() (row-major)
+        lo_cm, up_cm = flat_index[n]
+        mr = m.ravel()
+        out.append(np.concatenate([mr[lo_cm], mr[up_cm]]))
+    return out, S
 
 
 def _csr_arrays(m: sp.spmatrix, device) -> tuple:
