@@ -25,7 +25,7 @@ from warpfibre.solve.preconditioners.schwarz_device import SchwarzDevice
 
 from test_hard_cases import CASES, GAMMA, _lc, _voronoi, parts, potential
 
-OPTS = {"target_dofs": 300}  # the host hard-case tests' boxes
+OPTS = {"target_dofs": 300, "overlap": 4.5}  # the host hard-case tests' boxes and overlap
 
 
 @pytest.fixture(scope="module")

@@ -18,6 +18,11 @@ apply(r, z): z = Σ_p R_pᵀ S_p B_p S_p R_p r + Φ K_c⁻¹ Φᵀ r — six War
 (kernels/schwarz.py), float64 accumulation, the same code on ``cpu`` and
 ``cuda``, CUDA-graph capturable when the coarse level is on the device.
 
+Default boxes of 300 DOF with an overlap of 3 l_c (host ``schwarz``: 1,300 / 4.5):
+on a GPU the apply is bandwidth-bound, and studies/bench_patch_tradeoff.py
+measured iterations × bytes per iteration lowest there (93 iterations at 48k DOF
+vs 77 with overlap 4.5, but 0.63 vs 1.16 GB of float64 patch factors).
+
 ``patch_dof`` (optional) sets the box grid so that the mean patch *including
 its overlap* is about that many DOFs (memory ∝ Σ n_p², the apply streams it
 once); ``target_dofs`` (box DOFs, as for ``schwarz``) is used otherwise.
@@ -178,7 +183,7 @@ class SchwarzDevice(Preconditioner):
         device: str = "cpu",
         patch_dof: float | None = None,
         target_dofs: int = 300,
-        overlap: float = 4.5,
+        overlap: float = 3.0,
         coarse: str | None = "gdsw",
         merge_length: float = 1e-2,
         boxes: tuple[int, int] | None = None,
