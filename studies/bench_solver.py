@@ -45,16 +45,18 @@ def model_for(n_dof: float, lbr=1e-3, inclusion=True, beam=None, seed=1):
     return build_model(net, 1.0, kappa, beam=beam)
 
 
-def reference(k, f):
-    t0 = time.perf_counter()
-    lu = spla.splu(sp.csc_matrix(k), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                   options={"SymmetricMode": True})
+def reference(k, f, coords=None):
+    """SuperLU (symmetric mode; geometric nested dissection when ``coords`` are given) + 2 refinement steps:
+    (x, factor seconds, solve seconds)."""
+    from warpfibre.solve.direct import factorize
+
+    fac = factorize(sp.csc_matrix(k), method="superlu", coords=coords)
     t1 = time.perf_counter()
-    x = lu.solve(f)
+    x = fac.solve(f)
     t2 = time.perf_counter()
     for _ in range(2):
-        x = x + lu.solve(f - k @ x)
-    return x, t1 - t0, t2 - t1
+        x = x + fac.solve(f - k @ x)
+    return x, fac.factor_seconds, t2 - t1
 
 
 def pot(k, f, x):
@@ -75,7 +77,7 @@ def setup(n_dof, device, **kw):
     op = StiffnessOperator(model, device=device)
     ke = op.element_matrices()
     k, f = assemble_stiffness(model, ke), assemble_load(model, ke, GAMMA)
-    x, tf, ts = reference(k, f)
+    x, tf, ts = reference(k, f, model.dof_coordinates())
     h = float(op.response(op.asarray(x), GAMMA)[1].sum())
     return model, op, k, f, x, h, tf, ts
 
@@ -84,7 +86,7 @@ def bench_sizes(args, rows):
     for n in args.sizes:
         model, op, k, f, x, h, tf, ts = setup(n, args.device)
         pi_ref = pot(k, f, x)
-        rows.append({"table": "size", "n_dof": model.n_dof, "method": "direct-superlu", "setup_s": tf,
+        rows.append({"table": "size", "n_dof": model.n_dof, "method": "direct-superlu-nd", "setup_s": tf,
                      "solve_s": ts, "iterations": 0, "rel_energy_error": 0.0})
         if HAVE_CHOLMOD:
             from sksparse.cholmod import cholesky
