@@ -137,3 +137,19 @@ def test_device_coarse_inverse_low_rank_update(sweep, monkeypatch):
     Q.apply(x, zq)
     F.apply(x, zf)
     assert np.linalg.norm(zq.numpy() - zf.numpy()) <= 1e-8 * np.linalg.norm(zf.numpy())
+
+
+@pytest.mark.parametrize("coarse", ["gdsw", "geneo"])
+def test_coarse_matrix_from_the_change_only(sweep, coarse):
+    """K_c + Φ_cᵀΔK_ccΦ_c (+ the GenEO shift) equals the full ΦᵀK_newΦ re-formed from scratch."""
+    from warpfibre.solve.preconditioners.schwarz import coarse_matrix
+    from warpfibre.solve.preconditioners.update import updated_coarse_matrix
+
+    _, op0, k0 = sweep(1e3, 1e11)
+    P = build_preconditioner(op0, "schwarz", k=k0, coarse=coarse, **OPTS)
+    _, _, k1 = sweep(1e-6, 1e2)
+    changed = changed_dofs(k0, k1)
+    got = updated_coarse_matrix(P, k0, k1, changed)
+    want = coarse_matrix(P.phi, k1, P.coarse_shift)
+    assert changed.size > 0 and abs(got - P.kc).max() > 0
+    assert abs(got - want).max() <= 1e-12 * abs(want).max()

@@ -53,6 +53,25 @@ def _touched_patches(P, k_old: sp.spmatrix, k_new: sp.spmatrix) -> tuple[sp.csr_
     return k_new, changed, [i for i, pd in enumerate(P.patches) if mark[pd].any()]
 
 
+def updated_coarse_matrix(P, k_old: sp.spmatrix, k_new: sp.spmatrix, changed: np.ndarray) -> sp.csc_matrix:
+    """ΦᵀK_newΦ (symmetrised, shifted as P's) from P's K_c and the change ΔK on the ``changed`` rows only.
+
+    ΔK is zero outside the changed rows and columns, so ΦᵀΔKΦ = Φ_cᵀ ΔK_cc Φ_c with
+    Φ_c the rows of Φ at those DOFs: a product over a few hundred rows instead of
+    the whole triple product. The shift s·diag (GenEO) is linear, so
+    K_c,new = K_c + ΔK_c + s·diag(ΔK_c).
+    """
+    if P.kc is None:
+        return coarse_matrix(P.phi, k_new, P.coarse_shift)
+    d = (sp.csr_matrix(k_new)[changed] - sp.csr_matrix(k_old)[changed])[:, changed]
+    phi_c = sp.csr_matrix(P.phi)[changed]
+    dkc = (phi_c.T @ d @ phi_c).tocsc()
+    dkc = 0.5 * (dkc + dkc.T)
+    if P.coarse_shift:
+        dkc = dkc + P.coarse_shift * sp.diags(dkc.diagonal())
+    return sp.csc_matrix(P.kc + dkc)
+
+
 def _finish(Q, P, t0: float, what: str):
     """Record the update's cost and what it did on the copy ``Q`` (fresh application counters)."""
     Q.setup_seconds = time.perf_counter() - t0
@@ -84,7 +103,7 @@ def updated_schwarz(P, k_old: sp.spmatrix, k_new: sp.spmatrix):
         pd = P.patches[i]
         Q.patch_solves[i] = _factor(k_new[pd][:, pd], f"patch {i} of the updated K")
     if P.phi is not None and changed.size:
-        Q.kc = coarse_matrix(P.phi, k_new, P.coarse_shift)
+        Q.kc = updated_coarse_matrix(P, k_old, k_new, changed)
         Q.coarse_solve = _factor(Q.kc, "updated coarse matrix")
     return _finish(Q, P, t0, f"{changed.size} changed DOFs; {len(todo)} of {len(P.patches)} patches re-factorised")
 
@@ -116,7 +135,7 @@ def _updated_device(P: SchwarzDevice, k_old: sp.spmatrix, k_new: sp.spmatrix) ->
         Q.scale = wp.array(scale, dtype=wp.float64, device=P.device)
     what = f"{changed.size} changed DOFs; {len(todo)} of {len(P.patches)} patch inverses re-computed"
     if P.phi is not None and changed.size:
-        kc_new = coarse_matrix(P.phi, k_new, P.coarse_shift)
+        kc_new = updated_coarse_matrix(P, k_old, k_new, changed)
         low_rank = coarse_inverse_update(P, kc_new) if P.coarse_on_device else None
         if low_rank is None:
             Q.set_coarse_matrix(kc_new)
