@@ -291,7 +291,7 @@ def test_gpu_worker_placement(tmp_path, monkeypatch):
 
 def test_pcg_sweep_updates_one_preconditioner_per_realisation(tmp_path, monkeypatch):
     """A μ_i sweep on the PCG path builds its Schwarz preconditioner once per realisation and updates it
-    at the other points; the energies equal a direct run's."""
+    at the other points, warm-starting each from the previous answer; the energies equal a direct run's."""
     import warpfibre.solve.preconditioners.update as upd
 
     made = []
@@ -316,4 +316,4 @@ def test_pcg_sweep_updates_one_preconditioner_per_realisation(tmp_path, monkeypa
     assert (b.solver_iterations.values > 0).all()
     used = [c for c in made if c.builds or c.updates]
     assert len(used) == 2  # one per realisation
-    assert all((c.builds, c.updates) == (1, 2) for c in used)
+    assert all((c.builds, c.updates, c.warm_starts) == (1, 2, 2) for c in used)

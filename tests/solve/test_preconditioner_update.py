@@ -153,3 +153,29 @@ def test_coarse_matrix_from_the_change_only(sweep, coarse):
     want = coarse_matrix(P.phi, k1, P.coarse_shift)
     assert changed.size > 0 and abs(got - P.kc).max() > 0
     assert abs(got - want).max() <= 1e-12 * abs(want).max()
+
+
+def test_cache_warm_start_saves_iterations_and_keeps_the_referee(sweep):
+    """PreconditionerCache hands the previous point's answer (scaled to γ) as x0: fewer iterations, and Π
+    still within 1e-10·|Π| of the direct answer; a new pattern gets no warm start."""
+    from warpfibre.solve.preconditioners.update import PreconditionerCache
+
+    cache = PreconditionerCache()
+    model0, op0, k0 = sweep(1e3, 1e11)
+    P = cache.get(op0, "schwarz", **OPTS)
+    assert cache.initial_guess(GAMMA) is None
+    w0, _ = solve_pcg(op0, GAMMA, rtol=1e-8, precond=P)
+    cache.record(w0, GAMMA)
+    model1, op1, k1 = sweep(1e2, 1e11)
+    P1 = cache.get(op1, "schwarz", **OPTS)
+    x0 = cache.initial_guess(2 * GAMMA)
+    np.testing.assert_allclose(x0, 2 * w0)  # linear in γ
+    _, cold = solve_pcg(op1, 2 * GAMMA, rtol=1e-8, precond=P1)
+    w, warm = solve_pcg(op1, 2 * GAMMA, rtol=1e-8, precond=P1, x0=x0)
+    assert warm["iterations"] < 0.5 * cold["iterations"], (warm["iterations"], cold["iterations"])
+    f = assemble_load(model1, op1.element_matrices(), 2 * GAMMA)
+    w_d, _ = solve_direct(k1, f, factor=factorize(k1))
+    assert _potential(k1, f, w) <= _potential(k1, f, w_d) + 1e-10 * abs(_potential(k1, f, w_d))
+    other = build_model(voronoi(n_seeds=300, width=1.0, seed=9), 1.0, 1e-6)
+    cache.get(StiffnessOperator(other), "schwarz", **OPTS)
+    assert cache.initial_guess(GAMMA) is None and cache.warm_starts == 1

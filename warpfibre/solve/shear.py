@@ -90,11 +90,18 @@ def solve_model(
 
         solver_options.pop("symbolic", None)  # a direct-solver cache: nothing to reuse here
         cache = solver_options.pop("precond_cache", None)
+        warm = False
         if cache is not None and solver_options.get("precond") is None:
             pcg_args = set(inspect.signature(solve_pcg).parameters)
             popts = {k: solver_options.pop(k) for k in list(solver_options) if k not in pcg_args}
             solver_options["precond"] = cache.get(op, solver_options.pop("preconditioner", "auto"), **popts)
+            if solver_options.get("x0") is None:  # warm start from the previous point of this pattern
+                solver_options["x0"] = cache.initial_guess(gamma)
+                warm = solver_options["x0"] is not None
         w, info = solve_pcg(op, gamma, **solver_options)
+        if cache is not None:
+            cache.record(w, gamma)
+            info["warm_start"] = warm
     info["seconds"] = time.perf_counter() - t0
     info["device"] = op.device
     info["n_dof"] = model.n_dof

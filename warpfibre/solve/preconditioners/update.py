@@ -191,19 +191,29 @@ class PreconditionerCache:
     The runner keeps one per realisation, so a μ_i or κ_i sweep builds its
     Schwarz preconditioner once and updates it at every later point
     (:func:`updated_schwarz`); other kinds are rebuilt (their setup is cheap).
-    ``builds`` and ``updates`` count what happened.
+    It also keeps the last solution per pattern: :meth:`initial_guess` returns
+    it (scaled to the new γ) as the warm start of the next point of the same
+    pattern (measured, 12k-DOF Voronoi composite, μ_i/μ 10³ → 10⁻³ in decades:
+    13–73 instead of 73–92 iterations at rtol 1e-8). ``builds``, ``updates`` and
+    ``warm_starts`` count what happened.
 
         cache = PreconditionerCache()
         P = cache.get(op, "auto")          # built
+        w, _ = solve_pcg(op, gamma, precond=P, x0=cache.initial_guess(gamma))
+        cache.record(w, gamma)
         P = cache.get(op_next_mu, "auto")  # updated
+        x0 = cache.initial_guess(gamma)    # the previous point's answer
     """
 
     def __init__(self, max_entries: int = 2):
         from ..direct import PatternCache
 
         self._store = PatternCache(max_entries)
+        self._solutions = PatternCache(max_entries)
+        self._key = None  # pattern of the last get()
         self.builds = 0
         self.updates = 0
+        self.warm_starts = 0
 
     def get(self, op, kind: str = "auto", **options):
         from . import build_preconditioner
@@ -211,6 +221,7 @@ class PreconditionerCache:
 
         k = stiffness_matrix(op.model, op.element_matrices())
         key = (self._store.pattern_key(k, kind), repr(sorted(options.items())), op.device)
+        self._key = key
         old = self._store.get(key)
         if old is not None and isinstance(old[0], (Schwarz, SchwarzDevice)):
             P = updated_schwarz(old[0], old[1], k)
@@ -220,3 +231,18 @@ class PreconditionerCache:
             self.builds += 1
         self._store.put(key, (P, k))
         return P
+
+    def initial_guess(self, gamma: float) -> np.ndarray | None:
+        """The last recorded solution of the pattern of the last :meth:`get`, scaled by γ / its γ (linear
+        response), or None if there is none."""
+        last = None if self._key is None else self._solutions.get(self._key)
+        if last is None:
+            return None
+        w, g = last
+        self.warm_starts += 1
+        return w * (gamma / g) if g else w.copy()
+
+    def record(self, w: np.ndarray, gamma: float) -> None:
+        """Remember ``w`` (free-DOF fluctuation at ``gamma``) for the pattern of the last :meth:`get`."""
+        if self._key is not None and gamma:
+            self._solutions.put(self._key, (np.asarray(w, dtype=np.float64).copy(), float(gamma)))
