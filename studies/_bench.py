@@ -74,3 +74,21 @@ def run_cases(cases: str, run_case, args, out: Path, stem: str, meta: dict, to_m
         log(f"[{case}] finished at {time.perf_counter() - t0:.0f}s")
     log(f"wrote {out / (stem + '.md')}")
     return results
+
+
+def record_variant(rec: dict, case: str, label: str, measure, write, log=print) -> dict:
+    """Append ``measure()``'s row (a dict) to ``rec["variants"]``, or an error row with the traceback's tail if it
+    raises; log the row (without bulky fields) and ``write()`` the results. Returns the row."""
+    import json
+    import traceback
+
+    try:
+        row = measure()
+    except Exception as e:  # record and go on: a benchmark reports every variant
+        row = {"variant": label, "error": f"{type(e).__name__}: {str(e)[:300]}",
+               "traceback": traceback.format_exc()[-800:]}
+    rec["variants"].append(row)
+    log(f"[{case}] {label}: " + json.dumps({k: v for k, v in row.items() if k not in ("info", "traceback")},
+                                           default=str))
+    write()
+    return row

@@ -19,16 +19,14 @@ after every variant; every variant's error is caught and recorded.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
-import traceback
 from pathlib import Path
 
 import numpy as np
 
-from _bench import cpu_model, fmt, median_time, run_cases
+from _bench import cpu_model, fmt, median_time, record_variant, run_cases
 
 GAMMA = 1e-5
 ALL_VARIANTS = {
@@ -117,15 +115,8 @@ def run_case(name, args, results, write):
     write()
     for label in args.variants.split(","):
         label = label.strip()
-        try:
-            row = run_variant(label, ALL_VARIANTS[label], op, k, f, pi_d, args.n_apply)
-        except Exception as e:
-            row = {"variant": label, "error": f"{type(e).__name__}: {str(e)[:300]}",
-                   "traceback": traceback.format_exc()[-800:]}
-        rec["variants"].append(row)
-        log(f"[{name}] {label}: " + json.dumps({k_: v for k_, v in row.items() if k_ not in ("info", "traceback")},
-                                               default=str))
-        write()
+        record_variant(rec, name, label, lambda: run_variant(label, ALL_VARIANTS[label], op, k, f, pi_d, args.n_apply),
+                       write, log)
 
 
 def to_markdown(meta, results) -> str:

@@ -68,7 +68,7 @@ for p_ in (str(ROOT / "studies"), str(ROOT)):
     if p_ not in sys.path:
         sys.path.insert(0, p_)
 
-from _bench import cpu_model, fmt, median_time, run_cases  # noqa: E402
+from _bench import cpu_model, fmt, median_time, record_variant, run_cases  # noqa: E402
 
 GAMMA = 1e-5
 RTOL = 1e-8
@@ -411,21 +411,16 @@ def run_case(name, args, results, write):
         write()
     labels = args.variants.split(",") if args.variants else DEFAULT_VARIANTS[name]
     bases = {}
+    def one(label):
+        base_kind = "geneo" if label.startswith("geneo") else "gdsw"
+        if base_kind not in bases:
+            bases[base_kind] = build_preconditioner(op, "schwarz", k=k, coarse=base_kind)
+        Q, row = make_variant(label, bases, k, inc)
+        return measure(label, Q, op, k, f, pi_d, args.n_apply, row)
+
     for label in labels:
         label = label.strip()
-        try:
-            base_kind = "geneo" if label.startswith("geneo") else "gdsw"
-            if base_kind not in bases:
-                bases[base_kind] = build_preconditioner(op, "schwarz", k=k, coarse=base_kind)
-            Q, row = make_variant(label, bases, k, inc)
-            row = measure(label, Q, op, k, f, pi_d, args.n_apply, row)
-        except Exception as e:
-            row = {"variant": label, "error": f"{type(e).__name__}: {str(e)[:300]}",
-                   "traceback": traceback.format_exc()[-800:]}
-        rec["variants"].append(row)
-        log(f"[{name}] {label}: " + json.dumps({k_: v for k_, v in row.items() if k_ not in ("info", "traceback")},
-                                               default=str))
-        write()
+        record_variant(rec, name, label, lambda: one(label), write, log)
 
 
 def to_markdown(meta, results) -> str:

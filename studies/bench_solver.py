@@ -21,7 +21,6 @@ import numpy as np
 
 from _bench import cpu_model
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 from warpfibre.geometry.voronoi import voronoi
 from warpfibre.model.beam import BeamOptions
