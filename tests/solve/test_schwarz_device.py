@@ -198,3 +198,29 @@ def test_auto_and_options(refs):
         build_preconditioner(op, "schwarz_device", k=k, patch_precision="float16")
     with pytest.raises(InputError, match="patch_form='lu'"):
         build_preconditioner(op, "schwarz_device", k=k, patch_form="lu")
+
+
+@pytest.mark.parametrize("form", ["cholesky", "inverse"])
+def test_patch_storage_split_over_chunks(refs, pre, monkeypatch, form):
+    """Patch operators split over several chunks (as at paper scale, ≤ 1 GiB each) apply exactly as one chunk,
+    also after a cast to float32 and a sweep update that rewrites a chunk."""
+    import warpfibre.solve.preconditioners.schwarz_device as sd
+    from warpfibre.solve.preconditioners.update import updated_schwarz
+
+    name = "incl_mu1e6_k1e13"
+    model, op, k, *_ = refs(name)
+    one = pre(name, patch_form=form)
+    monkeypatch.setattr(sd, "CHUNK_BYTES", 1 << 20)  # 1 MiB: several chunks here
+    many = build_preconditioner(op, "schwarz_device", k=k, patch_form=form, **OPTS)
+    assert len(one.chunks) == 1 and len(many.chunks) >= 3
+    r = op.asarray(_rand(model.n_dof, 5))
+    outs = []
+    for P in (one, many, one.with_patch_precision("float32"), many.with_patch_precision("float32"),
+              updated_schwarz(one, k, 2.0 * k), updated_schwarz(many, k, 2.0 * k)):
+        z = op.zeros()
+        P.apply(r, z)
+        outs.append(z.numpy())
+    for a, b in zip(outs[0::2], outs[1::2]):
+        np.testing.assert_array_equal(a, b)
+    # K → 2K halves the preconditioner (to the rounding the patch conditioning amplifies, ~1e-8 here)
+    assert np.linalg.norm(outs[4] - 0.5 * outs[0]) <= 1e-6 * np.linalg.norm(outs[0])
