@@ -43,8 +43,9 @@ ALL_VARIANTS = {
     "box1000-ov3-inverse": {"target_dofs": 1000, "overlap": 3.0, "patch_form": "inverse"},
     "box1300-ov4.5": {"target_dofs": 1300, "overlap": 4.5},  # the recipe (≈ 11 GB float64 at 300k DOF)
     "box150-ov2": {"target_dofs": 150, "overlap": 2.0},
-    "box300-ov3": {"target_dofs": 300, "overlap": 3.0},
-    "box600-ov3": {"target_dofs": 600, "overlap": 3.0},
+    # n_c ≈ 11k at 300k DOF with 300-DOF boxes: keep the coarse inverse dense on the device (graph-capturable)
+    "box300-ov3": {"target_dofs": 300, "overlap": 3.0, "coarse_dense_max": 24000},
+    "box600-ov3": {"target_dofs": 600, "overlap": 3.0, "coarse_dense_max": 24000},
     # GenEO coarse space (host eigensolves at setup): the Mikado fix; coarse ≈ 6 % of the DOFs, kept dense on the device
     "geneo-box1300-ov4.5": {"target_dofs": 1300, "overlap": 4.5, "coarse": "geneo", "coarse_dense_max": 24000},
     "geneo-box1000-ov3": {"target_dofs": 1000, "overlap": 3.0, "coarse": "geneo", "coarse_dense_max": 24000},
