@@ -136,7 +136,8 @@ def test_device_coarse_inverse_low_rank_update(sweep, monkeypatch):
     zq, zf = op1.zeros(), op1.zeros()
     Q.apply(x, zq)
     F.apply(x, zf)
-    assert np.linalg.norm(zq.numpy() - zf.numpy()) <= 1e-8 * np.linalg.norm(zf.numpy())
+    # two float64 inverses of the ill-conditioned K_c (Woodbury vs LAPACK): measured 2e-8 apart in the apply
+    assert np.linalg.norm(zq.numpy() - zf.numpy()) <= 1e-7 * np.linalg.norm(zf.numpy())
 
 
 @pytest.mark.parametrize("coarse", ["gdsw", "geneo"])

@@ -35,13 +35,17 @@ def _check_gamma(gamma: float) -> float:
 
 
 def choose_solver(model: NetworkModel, device: str, precision: str = "float64") -> str:
-    """``auto``: direct on the CPU (Warp's CPU backend runs kernels on one thread,
-    a sparse Cholesky/LU wins there at every size we measured, BENCHMARKS.md);
-    PCG on CUDA for systems large enough to amortise the launch overheads, and
-    whenever float32 is asked for (the direct solver is float64 only)."""
+    """``auto``: the fastest *measured* option for one solve (BENCHMARKS.md), which is the direct solve on
+    every device measured so far, and PCG whenever float32 is asked for (the direct solver is float64 only).
+
+    On the CPU a sparse Cholesky/LU wins at every size (1e3-1e6 DOF; Warp's CPU backend runs a kernel on
+    one thread). On one H200 the device-Schwarz PCG *solve* of the paper-scale Voronoi composite (300k DOF)
+    takes 0.29-0.35 s against 7.0 s for SuperLU on that machine's CPU, but its setup (host) takes 72 s, and
+    a sweep update 4.1 s: a fresh direct solve is faster for an isolated point and about as fast in a
+    μ_i/κ_i sweep. Ask for ``solver="pcg"`` (the runner then reuses and updates the preconditioner and
+    warm-starts each point) where a sweep or a repeated load case amortises the setup.
+    """
     if precision != "float64":
-        return "pcg"
-    if device.startswith("cuda") and model.n_dof >= 20_000:
         return "pcg"
     return "direct"
 

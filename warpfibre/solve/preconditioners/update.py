@@ -158,7 +158,9 @@ def coarse_inverse_update(P: SchwarzDevice, kc_new: sp.spmatrix) -> tuple[np.nda
     of the O(n_c³) inversion. The result is symmetrised; it is refused (None:
     invert afresh) when the small system is singular or the relative backward
     error of K_new C_new = I on the changed rows, max|K_S C − I_S| /
-    (‖K_S‖_∞ max|C|), exceeds 1e-10 (measured 1e-14 on the test sweep).
+    (‖K_S‖_∞ max|C_S|), exceeds 1e-10 (measured 1e-14 on the test sweep).
+    Only (n_c, |S|) temporaries are formed besides the result (an n_c²
+    symmetrisation or identity would cost as much as the update at n_c ≈ 10⁴).
     """
     d = sp.csr_matrix(kc_new - P.kc)
     d.eliminate_zeros()
@@ -170,17 +172,17 @@ def coarse_inverse_update(P: SchwarzDevice, kc_new: sp.spmatrix) -> tuple[np.nda
     C = P.cinv_host
     D = d[rows][:, rows].toarray()
     cs = C[:, rows]  # (n_c, |S|)
-    small = np.eye(rows.size) + D @ cs[rows]
     try:
-        x = np.linalg.solve(small, D @ cs.T)  # (|S|, n_c)
+        w = np.linalg.solve(np.eye(rows.size) + D @ cs[rows], D)  # (I + D C_SS)⁻¹ D, symmetric in exact arithmetic
     except np.linalg.LinAlgError:
         return None
-    c_new = C - cs @ x
-    c_new = 0.5 * (c_new + c_new.T)
+    w = 0.5 * (w + w.T)  # symmetrise the small factor: C − C_{:S} W C_{S:} is then symmetric to GEMM rounding
+    c_new = C - cs @ (w @ cs.T)  # no n_c × n_c temporaries beyond the result
     kcs = sp.csr_matrix(kc_new)[rows]
-    resid = np.abs(kcs @ c_new - np.eye(P.nc)[rows]).max()
-    scale = abs(kcs).sum(axis=1).max() * np.abs(c_new).max()
-    if not (np.isfinite(resid) and resid <= 1e-10 * scale):
+    resid = kcs @ c_new
+    resid[np.arange(rows.size), rows] -= 1.0
+    scale = abs(kcs).sum(axis=1).max() * np.abs(c_new[rows]).max()
+    if not (np.all(np.isfinite(resid)) and np.abs(resid).max() <= 1e-10 * scale):
         return None
     return c_new, int(rows.size)
 
