@@ -102,15 +102,20 @@ def _scaled_batches(k: sp.csr_matrix, patches: list[np.ndarray], S: list):
 
 
 def dense_inverses(k: sp.csr_matrix, patches: list[np.ndarray]) -> tuple[list[np.ndarray], list[np.ndarray]]:
-    """Scaled dense inverses B_p = (S K_pp S)⁻¹ (symmetric) and scales s_p = diag(K_pp)^-½, batched by size class."""
+    """Scaled dense inverses B_p = (S K_pp S)⁻¹ (exactly symmetric, from the Cholesky factor by LAPACK dpotri)
+    and scales s_p = diag(K_pp)^-½, batched by size class."""
+    from scipy.linalg.lapack import dpotri
+
     B: list = [None] * len(patches)
     S: list = [None] * len(patches)
-    for batch, A, _ in _scaled_batches(k, patches, S):
-        inv = np.linalg.inv(A)
+    for batch, _, L in _scaled_batches(k, patches, S):
         for q, p in enumerate(batch):
             m = patches[p].size
-            bq = inv[q, :m, :m]
-            B[p] = 0.5 * (bq + bq.T)
+            c, info = dpotri(L[q, :m, :m], lower=1)  # (L Lᵀ)⁻¹ from the Cholesky factor: half an LU inverse's flops
+            if info != 0:
+                raise NetworkCannotBearShear("mechanism", f"patch {p} of K: singular Cholesky factor")
+            lo = np.tril(c)
+            B[p] = lo + np.tril(lo, -1).T  # exactly symmetric
     return B, S
 
 
