@@ -128,10 +128,10 @@ def inverse_factors(k: sp.csr_matrix, patches: list[np.ndarray]) -> tuple[list[n
     for batch, _, L in _scaled_batches(k, patches, S):
         for q, p in enumerate(batch):
             m = patches[p].size
-            mq, info = dtrtri(L[q, :m, :m], lower=1)
+            mq, info = dtrtri(L[q, :m, :m], lower=1)  # the upper triangle stays L's zeros
             if info != 0:
                 raise NetworkCannotBearShear("mechanism", f"patch {p} of K: singular Cholesky factor")
-            M[p] = np.tril(mq)
+            M[p] = mq
     return M, S
 
 
@@ -150,17 +150,12 @@ def patch_blocks(k: sp.csr_matrix, patches: list[np.ndarray], form: str) -> tupl
         B, S = dense_inverses(k, patches)
         return [b.ravel(order="F") for b in B], S
     M, S = inverse_factors(k, patches)
-    # M's lower triangle column-major = Mᵀ's upper triangle row-major; Mᵀ's upper column-major = M's lower row-major
-    flat_index: dict[int, tuple[np.ndarray, np.ndarray]] = {}
     out = []
     for m in M:
         n = m.shape[0]
-        if n not in flat_index:
-            iu, il = np.triu_indices(n), np.tril_indices(n)
-            flat_index[n] = (iu[1] * n + iu[0], il[0] * n + il[1])  # into m.ravel() (row-major)
-        lo_cm, up_cm = flat_index[n]
-        mr = m.ravel()
-        out.append(np.concatenate([mr[lo_cm], mr[up_cm]]))
+        mc = np.ascontiguousarray(m)  # rows of M contiguous: M_pᵀ's upper triangle column-major = M's rows 0..j
+        mf = np.asfortranarray(m)  # columns of M contiguous: M_p's lower triangle column-major = M[j:, j]
+        out.append(np.concatenate([mf[j:, j] for j in range(n)] + [mc[j, : j + 1] for j in range(n)]))
     return out, S
 
 
