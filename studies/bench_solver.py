@@ -62,6 +62,13 @@ def pot(k, f, x):
     return 0.5 * float(x @ (k @ x)) - float(f @ x)
 
 
+def _graph(op, P) -> bool:
+    """Capture the PCG loop in a CUDA graph where the preconditioner applies on the device."""
+    import warp as wp
+
+    return wp.get_device(op.device).is_cuda and bool(getattr(P, "on_device", False))
+
+
 def med(fn, repeat):
     out, ts = None, []
     for _ in range(repeat):
@@ -101,7 +108,8 @@ def bench_sizes(args, rows):
                 continue
             try:
                 P, tsetup = med(lambda: build_preconditioner(op, pre, **opts), 1 if model.n_dof > 1e5 else args.repeat)
-                (w, info), tsolve = med(lambda: solve_pcg(op, GAMMA, rtol=1e-8, precond=P, maxiter=20000),
+                graph = _graph(op, P)
+                (w, info), tsolve = med(lambda: solve_pcg(op, GAMMA, rtol=1e-8, precond=P, maxiter=20000, graph=graph),
                                         1 if pre != "schwarz" else args.repeat)
                 err = (pot(k, f, w) - pi_ref) / h
                 rows.append({"table": "size", "n_dof": model.n_dof, "method": f"pcg-{pre}{opts or ''}",
@@ -124,7 +132,8 @@ def bench_tolerance(args, rows):
         for rtol in [1e-3, 1e-4, 1e-6, 1e-8, 1e-10, 1e-12]:
             try:
                 rep = 1 if pre == "amg" else args.repeat
-                (w, info), t = med(lambda: solve_pcg(op, GAMMA, rtol=rtol, precond=P, maxiter=20000), rep)
+                (w, info), t = med(lambda: solve_pcg(op, GAMMA, rtol=rtol, precond=P, maxiter=20000,
+                                                     graph=_graph(op, P)), rep)
                 rows.append({"table": "tolerance", "method": f"pcg-{pre}", "rtol": rtol, "time_s": t,
                              "setup_s": P.setup_seconds, "iterations": info["iterations"], "n_dof": model.n_dof,
                              "rel_energy_error": max((pot(k, f, w) - pi_ref) / h, 0.0),
@@ -223,7 +232,10 @@ def main():
     ap.add_argument("--out", default="bench_out")
     ap.add_argument("--parts", nargs="+", default=["sizes", "tolerance", "precision", "elements"])
     args = ap.parse_args()
-    args.preconditioners = [("schwarz", {}), ("amg", {}), ("block_jacobi", {})]
+    # on CUDA the device Schwarz first (its apply runs in Warp kernels, CUDA-graph captured); host Schwarz
+    # copies r and z over the bus every iteration
+    args.preconditioners = ([("schwarz_device", {"coarse_dense_max": 24000})] if args.device.startswith("cuda") else []) + [
+        ("schwarz", {}), ("amg", {}), ("block_jacobi", {})]
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     meta = {"device": args.device, "cpu": cpu_model(), "repeat": args.repeat, "cholmod": HAVE_CHOLMOD}
