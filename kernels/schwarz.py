@@ -25,6 +25,19 @@ preconditioner indefinite), and M's entries carry cond(K_pp)^½, not cond(K_pp):
   consecutive addresses of column j);
 * :data:`patch_upper`: z[idx] += s_i Σ_{j ≥ i} M_pᵀ[i, j] tp_j (idem).
 
+Device setup (``factor_on="device"``): per chunk of patches, dense scaled patch
+matrices A_p (column-major, float64, ``aoff[p]``) are gathered from K's CSR,
+Cholesky-factorised in place (right-looking, one launch pair per column k for
+all patches of the chunk at once), M_p = L_p⁻¹ is formed row by row (row-major)
+and packed into the two-triangle layout above:
+
+* :data:`patch_dense_gather`: A_p[i, j] = s_i K[g_i, g_j] s_j (binary search of
+  g_j in the sorted patch DOF list);
+* :data:`chol_scale`, :data:`chol_update`: column k of L and the rank-1 update
+  of the trailing block (a pivot² ≤ 1e-14 sets ``bad``: a mechanism);
+* :data:`tri_inverse_row`: row i of M = L⁻¹ from rows < i;
+* :data:`pack_factor`: M_p → the packed lower / upper triangles of a chunk.
+
 Coarse level, z += Φ C Φᵀ r, C = (ΦᵀKΦ)⁻¹ dense float64 (symmetric):
 
 * :data:`csr_rows_lanes`: y[c] += Σ_k v[k] x[col[k]] over row c of a CSR
@@ -130,6 +143,141 @@ def patch_upper(
 
 
 @wp.kernel
+def patch_dense_gather(
+    idx: wp.array(dtype=wp.int32),
+    s: wp.array(dtype=wp.float64),
+    row_patch: wp.array(dtype=wp.int32),
+    voff: wp.array(dtype=wp.int32),
+    aoff: wp.array(dtype=wp.int32),
+    row0: wp.int32,
+    ptr: wp.array(dtype=wp.int32),
+    col: wp.array(dtype=wp.int32),
+    val: wp.array(dtype=wp.float64),
+    A: wp.array(dtype=wp.float64),
+):
+    """Row i of every A_p of this chunk (rows row0 …; A zeroed): s_i K[g, c] s_j for the K entries inside p."""
+    t = row0 + wp.tid()
+    p = row_patch[t]
+    o = voff[p]
+    n = voff[p + 1] - o
+    i = t - o
+    g = idx[t]
+    for kk in range(ptr[g], ptr[g + 1]):
+        c = col[kk]
+        lo = o
+        hi = o + n - 1
+        pos = int(-1)
+        while lo <= hi:
+            mid = (lo + hi) / 2
+            v = idx[mid]
+            if v == c:
+                pos = mid
+                lo = hi + 1
+            elif v < c:
+                lo = mid + 1
+            else:
+                hi = mid - 1
+        if pos >= 0:
+            A[aoff[p] + i + (pos - o) * n] = s[t] * val[kk] * s[pos]
+
+
+@wp.kernel
+def chol_scale(
+    k: wp.int32,
+    p0: wp.int32,
+    voff: wp.array(dtype=wp.int32),
+    aoff: wp.array(dtype=wp.int32),
+    A: wp.array(dtype=wp.float64),
+    bad: wp.array(dtype=wp.int32),
+):
+    """Column k of L: A[i, k] /= √A[k, k] for i > k (A[k, k] itself is set by chol_update)."""
+    q, a = wp.tid()
+    p = p0 + q
+    n = voff[p + 1] - voff[p]
+    i = k + a
+    if i >= n:
+        return
+    base = aoff[p]
+    d = A[base + k + k * n]
+    if not (d > wp.float64(1e-14)):
+        if a == 0:
+            wp.atomic_max(bad, 0, p + 1)
+        return
+    if a > 0:
+        A[base + i + k * n] = A[base + i + k * n] / wp.sqrt(d)
+
+
+@wp.kernel
+def chol_update(
+    k: wp.int32,
+    p0: wp.int32,
+    voff: wp.array(dtype=wp.int32),
+    aoff: wp.array(dtype=wp.int32),
+    A: wp.array(dtype=wp.float64),
+):
+    """A[i, j] −= L[i, k] L[j, k] for k < j ≤ i (lower trailing block); thread (·, 0, 0) sets L[k, k] = √A[k, k]."""
+    q, a, b = wp.tid()
+    p = p0 + q
+    n = voff[p + 1] - voff[p]
+    if k >= n:
+        return
+    base = aoff[p]
+    if a == 0 and b == 0:
+        A[base + k + k * n] = wp.sqrt(wp.max(A[base + k + k * n], wp.float64(0.0)))
+    i = k + 1 + a
+    j = k + 1 + b
+    if b > a or i >= n:
+        return
+    A[base + i + j * n] = A[base + i + j * n] - A[base + i + k * n] * A[base + j + k * n]
+
+
+@wp.kernel
+def tri_inverse_row(
+    i: wp.int32,
+    p0: wp.int32,
+    voff: wp.array(dtype=wp.int32),
+    aoff: wp.array(dtype=wp.int32),
+    A: wp.array(dtype=wp.float64),
+    M: wp.array(dtype=wp.float64),
+):
+    """Row i of M = L⁻¹ (M row-major at aoff, zeroed): M[i, j] = −Σ_{j ≤ k < i} L[i, k] M[k, j] / L[i, i]."""
+    q, j = wp.tid()
+    p = p0 + q
+    n = voff[p + 1] - voff[p]
+    if i >= n or j > i:
+        return
+    base = aoff[p]
+    lii = A[base + i + i * n]
+    if j == i:
+        M[base + i * n + i] = wp.float64(1.0) / lii
+        return
+    acc = wp.float64(0.0)
+    for kk in range(j, i):
+        acc += A[base + i + kk * n] * M[base + kk * n + j]
+    M[base + i * n + j] = -acc / lii
+
+
+@wp.kernel
+def pack_factor(
+    p0: wp.int32,
+    voff: wp.array(dtype=wp.int32),
+    aoff: wp.array(dtype=wp.int32),
+    moff: wp.array(dtype=wp.int32),
+    M: wp.array(dtype=wp.float64),
+    out: wp.array(dtype=Any),
+):
+    """M_p (row-major, dense) → its lower triangle and Mᵀ's upper triangle, both packed column-major at moff[p]."""
+    q, r, c = wp.tid()
+    p = p0 + q
+    n = voff[p + 1] - voff[p]
+    if r >= n or c > r:
+        return
+    v = type(out[0])(M[aoff[p] + r * n + c])
+    out[moff[p] + c * n - c * (c - 1) / 2 + (r - c)] = v  # M[r, c] in column c of the lower triangle
+    out[moff[p] + n * (n + 1) / 2 + r * (r + 1) / 2 + c] = v  # Mᵀ[c, r] in column r of the upper triangle
+
+
+@wp.kernel
 def csr_rows_lanes(
     ptr: wp.array(dtype=wp.int32),
     col: wp.array(dtype=wp.int32),
@@ -201,6 +349,7 @@ def _register_overloads() -> None:
                                       "M": wp.array(dtype=TB), "tp": d1, "z": a1})
         wp.overload(patch_lower, {"row0": wp.int32, "row_patch": i1, "voff": i1, "moff": i1, "M": a1, "rp": d1,
                                   "tp": d1})
+        wp.overload(pack_factor, {"p0": wp.int32, "voff": i1, "aoff": i1, "moff": i1, "M": d1, "out": a1})
 
 
 _register_overloads()

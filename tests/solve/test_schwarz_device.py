@@ -224,3 +224,44 @@ def test_patch_storage_split_over_chunks(refs, pre, monkeypatch, form):
         np.testing.assert_array_equal(a, b)
     # K → 2K halves the preconditioner (to the rounding the patch conditioning amplifies, ~1e-8 here)
     assert np.linalg.norm(outs[4] - 0.5 * outs[0]) <= 1e-6 * np.linalg.norm(outs[0])
+
+
+def test_factors_computed_on_the_device(refs, pre):
+    """factor_on="device" (dense gather from K's CSR, right-looking Cholesky, row-wise L⁻¹, packing — all Warp
+    kernels) stores the host's inverse Cholesky factors to ~cond·eps and passes the hard-case referee; a bad
+    combination of options is refused."""
+    name = "incl_mu1e6_k1e13"
+    model, op, k, f, w_ref, pi_ref = refs(name)
+    small = dict(target_dofs=80, overlap=2.0)  # ≈ 200-DOF patches: the CPU backend runs these kernels on one thread
+    host, dev = (build_preconditioner(op, "schwarz_device", k=k, factor_on=fo, **small) for fo in ("host", "device"))
+    assert dev.factor_on == "device" and len(dev.chunks) == len(host.chunks)
+    for (_, _, a), (_, _, b) in zip(host.chunks, dev.chunks):
+        a, b = a.numpy(), b.numpy()
+        assert np.abs(a - b).max() <= 1e-7 * np.abs(a).max()
+    w, info = solve_pcg(op, GAMMA, rtol=1e-10, precond=dev)
+    assert potential(k, f, w) <= pi_ref + 1e-10 * abs(pi_ref)
+    _, info_h = solve_pcg(op, GAMMA, rtol=1e-10, precond=host)
+    assert abs(info["iterations"] - info_h["iterations"]) <= 3
+    with pytest.raises(InputError, match="factor_on='device'"):
+        build_preconditioner(op, "schwarz_device", k=k, factor_on="device", patch_form="inverse")
+    with pytest.raises(InputError, match="factor_on='gpu'"):
+        build_preconditioner(op, "schwarz_device", k=k, factor_on="gpu")
+
+
+@pytest.mark.parametrize("factor_on", ["host", "device"])
+def test_patch_factorisation_detects_a_zero_energy_mode(refs, factor_on):
+    """A K with an exactly singular 2-DOF block (a zero-energy mode inside a patch): the host LAPACK and the
+    device Cholesky both find the zero pivot and report a mechanism, naming the patch."""
+    import scipy.sparse as sp
+
+    from warpfibre.errors import NetworkCannotBearShear
+
+    model, op, k, *_ = refs("voronoi_lb1e-3")
+    k2 = sp.lil_matrix(k)
+    a, b = 10, 11
+    for d in (a, b):
+        k2[d, :] = 0.0
+        k2[:, d] = 0.0
+    k2[a, a] = k2[b, b] = k2[a, b] = k2[b, a] = 1.0
+    with pytest.raises(NetworkCannotBearShear, match="mechanism.*patch"):
+        build_preconditioner(op, "schwarz_device", k=sp.csr_matrix(k2), factor_on=factor_on, coarse=None, **OPTS)

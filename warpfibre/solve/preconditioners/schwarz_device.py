@@ -135,6 +135,18 @@ def inverse_factors(k: sp.csr_matrix, patches: list[np.ndarray]) -> tuple[list[n
     return M, S
 
 
+def patch_scales(k: sp.csr_matrix, patches: list[np.ndarray]) -> list[np.ndarray]:
+    """s_p = diag(K_pp)^-½ per patch (a zero or negative diagonal → ``NetworkCannotBearShear("mechanism")``)."""
+    d = k.diagonal()
+    out = []
+    for p, pd in enumerate(patches):
+        dp = d[pd]
+        if not np.all(dp > 0):
+            raise NetworkCannotBearShear("mechanism", f"patch {p} of K: a DOF has no stiffness (zero diagonal)")
+        out.append(1.0 / np.sqrt(dp))
+    return out
+
+
 PATCH_FORMS = ("cholesky", "inverse")
 
 
@@ -189,6 +201,7 @@ class SchwarzDevice(Preconditioner):
         boxes: tuple[int, int] | None = None,
         patch_precision: str = "float64",
         patch_form: str = "cholesky",
+        factor_on: str = "host",
         coarse_dense_max: int = 8192,
         max_bytes: float | None = None,
         **coarse_options,
@@ -198,7 +211,13 @@ class SchwarzDevice(Preconditioner):
             raise InputError(f"patch_precision={patch_precision!r}: must be 'float64' or 'float32'")
         if patch_form not in PATCH_FORMS:
             raise InputError(f"patch_form={patch_form!r}: must be one of {', '.join(map(repr, PATCH_FORMS))}")
+        if factor_on not in ("host", "device"):
+            raise InputError(f"factor_on={factor_on!r}: must be 'host' or 'device'")
+        if factor_on == "device" and patch_form != "cholesky":
+            raise InputError(f"factor_on='device' computes inverse Cholesky factors: patch_form={patch_form!r} "
+                             "must be 'cholesky'")
         self.patch_form = patch_form
+        self.factor_on = factor_on
         t0 = time.perf_counter()
         if patch_dof is not None:
             if not (patch_dof > 0):
@@ -230,7 +249,10 @@ class SchwarzDevice(Preconditioner):
 
         # ---- patch level: batched dense inverses or inverse Cholesky factors (host), one upload
         t1 = time.perf_counter()
-        B, S = patch_blocks(k, self.patches, patch_form)
+        if factor_on == "host":
+            B, S = patch_blocks(k, self.patches, patch_form)
+        else:  # only the scales on the host; the factors are computed chunk by chunk on the device below
+            B, S = None, patch_scales(k, self.patches)
         t_inv = time.perf_counter() - t1
         t2 = time.perf_counter()
         np_t = np.float64 if patch_precision == "float64" else np.float32
@@ -246,6 +268,7 @@ class SchwarzDevice(Preconditioner):
         # chunks of consecutive patches, each ≤ CHUNK_BYTES: (first row, rows, B array)
         self.chunks = []
         moff = np.zeros(n_p.size, dtype=np.int64)
+        bounds = []
         p0 = 0
         while p0 < n_p.size:
             p1, size = p0, 0
@@ -253,14 +276,26 @@ class SchwarzDevice(Preconditioner):
                 moff[p1] = size
                 size += int(entries[p1])
                 p1 += 1
-            flat = np.concatenate([B[p] for p in range(p0, p1)]).astype(np_t)
-            self.chunks.append((int(voff[p0]), int(voff[p1] - voff[p0]), wp.array(flat, dtype=wp_t, device=device)))
+            bounds.append((p0, p1, size))
             p0 = p1
-        self._voff_np, self._moff_np = voff, moff  # host copies: updated_schwarz_device finds a patch's slot
         if moff.max(initial=0) + entries.max(initial=0) >= 2**31:
             raise InputError("schwarz_device: a patch inverse chunk exceeds int32 indexing")
+        self._voff_np, self._moff_np = voff, moff  # host copies: updated_schwarz_device finds a patch's slot
         self.moff = wp.array(moff.astype(np.int32), dtype=wp.int32, device=device)
-        del B
+        csr = None if factor_on == "host" else _csr_arrays(k, device)
+        t_dev = 0.0
+        for p0, p1, size in bounds:
+            if factor_on == "host":
+                arr = wp.array(np.concatenate([B[p] for p in range(p0, p1)]).astype(np_t), dtype=wp_t, device=device)
+            else:
+                arr = wp.zeros(size, dtype=wp_t, device=device)
+                td = time.perf_counter()
+                self._factor_chunk_on_device(p0, p1, n_p, voff, csr, arr)
+                wp.synchronize_device(device)
+                t_dev += time.perf_counter() - td
+            self.chunks.append((int(voff[p0]), int(voff[p1] - voff[p0]), arr))
+        del B, csr
+        t_inv += t_dev
 
         # ---- coarse level
         self.phi = geo.phi
@@ -284,7 +319,7 @@ class SchwarzDevice(Preconditioner):
         self.lanes = 1 if is_cpu else 32
         self.nsplit = 1 if is_cpu else max(1, min(64, (1 << 18) // max(1, self.nc)))
         self.split_chunk = -(-max(1, self.nc) // self.nsplit)
-        t_up = time.perf_counter() - t2 - t_cinv
+        t_up = time.perf_counter() - t2 - t_cinv - t_dev
         self.setup_seconds = time.perf_counter() - t0
         self.patch_bytes = nbytes
         self.setup_times = {"geometry_and_gdsw": t_geo, "patch_inverses": t_inv, "coarse_inverse": t_cinv,
@@ -299,6 +334,41 @@ class SchwarzDevice(Preconditioner):
             + (f", Φ nnz {self.phi.nnz}" if self.phi is not None else ""),
             "setup s": ", ".join(f"{a} {b:.3g}" for a, b in self.setup_times.items()),
         }
+
+    def _factor_chunk_on_device(self, p0: int, p1: int, n_p: np.ndarray, voff: np.ndarray, csr, out: wp.array) -> None:
+        """Patches p0 … p1−1: dense scaled A_p gathered from K, Cholesky, M_p = L_p⁻¹, packed into ``out``
+        (kernels/schwarz.py, "device setup"); a pivot² ≤ 1e-14 → NetworkCannotBearShear("mechanism")."""
+        K = _kernels()
+        dev = self.device
+        sizes = n_p[p0:p1].astype(np.int64)
+        aoff_local = np.concatenate([[0], np.cumsum(sizes * sizes)])
+        if aoff_local[-1] >= 2**31:
+            raise InputError("schwarz_device: a chunk's dense patch matrices exceed int32 indexing")
+        aoff = np.zeros(n_p.size, dtype=np.int32)
+        aoff[p0:p1] = aoff_local[:-1]
+        aoff_d = wp.array(aoff, dtype=wp.int32, device=dev)
+        A = wp.zeros(int(aoff_local[-1]), dtype=wp.float64, device=dev)
+        M = wp.zeros(int(aoff_local[-1]), dtype=wp.float64, device=dev)
+        bad = wp.zeros(1, dtype=wp.int32, device=dev)
+        row0, rows = int(voff[p0]), int(voff[p1] - voff[p0])
+        wp.launch(K.patch_dense_gather, dim=rows, inputs=[self.idx, self.scale, self.row_patch, self.voff, aoff_d,
+                                                          row0, *csr, A], device=dev)
+        nq, nmax = p1 - p0, int(sizes.max())
+        for kk in range(nmax):
+            wp.launch(K.chol_scale, dim=(nq, nmax - kk), inputs=[kk, p0, self.voff, aoff_d, A, bad], device=dev)
+            w = max(1, nmax - kk - 1)
+            wp.launch(K.chol_update, dim=(nq, w, w), inputs=[kk, p0, self.voff, aoff_d, A], device=dev)
+        b = int(bad.numpy()[0])
+        if b:
+            raise NetworkCannotBearShear("mechanism", f"patch {b - 1} of K is (numerically) singular (zero-energy "
+                                         "modes): a Cholesky pivot² ≤ 1e-14")
+        for i in range(nmax):
+            wp.launch(K.tri_inverse_row, dim=(nq, i + 1), inputs=[i, p0, self.voff, aoff_d, A, M], device=dev)
+        moff = np.zeros(n_p.size, dtype=np.int32)
+        moff[p0:p1] = self._moff_np[p0:p1]
+        wp.launch(K.pack_factor, dim=(nq, nmax, nmax),
+                  inputs=[p0, self.voff, aoff_d, wp.array(moff, dtype=wp.int32, device=dev), M, out], device=dev)
+        del A, M
 
     def set_coarse_matrix(self, kc: sp.spmatrix) -> None:
         """Invert K_c = ΦᵀKΦ: dense on the device when n_c ≤ coarse_dense_max, else a host sparse LU."""
