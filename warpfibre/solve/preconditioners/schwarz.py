@@ -93,6 +93,13 @@ def _periodic_delta(d: np.ndarray, box: np.ndarray, periodic) -> np.ndarray:
     return out
 
 
+def _near_cells(i: int, rings: int, count: int, periodic: bool) -> np.ndarray:
+    """Cell indices within ``rings`` of cell i along one axis of ``count`` cells (wrapped if periodic)."""
+    j = np.arange(i - rings, i + rings + 1)
+    j = np.mod(j, count) if periodic else j[(j >= 0) & (j < count)]
+    return np.unique(j)
+
+
 COARSE_SHIFT = 1e-8  # relative diagonal shift of the GenEO coarse matrix (near-dependent vectors, see below)
 
 
@@ -276,18 +283,32 @@ class Schwarz(HostPreconditioner):
         self.patch_solves = []
         t_p = time.perf_counter()
         delta = overlap * lc
+        # candidates of box b: the nodes of the geometric cells within `rings` cells of it (a node farther away
+        # cannot be within delta), plus the nodes assigned to b (short-segment clusters): linear in the size
+        cell = bx + nbx * by
+        by_cell = np.argsort(cell, kind="stable")
+        cell_start = np.searchsorted(cell[by_cell], np.arange(nb + 1))
+        by_box = np.argsort(node_box, kind="stable")
+        box_start = np.searchsorted(node_box[by_box], np.arange(nb + 1))
+        rx, ry = int(np.ceil(delta / hx)) + 1, int(np.ceil(delta / hy)) + 1
         for b in range(nb):
             ix, iy = b % nbx, b // nbx
             lo = np.array([ix * hx, iy * hy])
             hi = lo + np.array([hx, hy])
             c = 0.5 * (lo + hi)
-            d = _periodic_delta(xy - c, box, per)
+            cx = _near_cells(ix, rx, nbx, per[0])
+            cy = _near_cells(iy, ry, nby, per[1])
+            cells = (cx[None, :] + nbx * cy[:, None]).ravel()
+            cand = np.concatenate([by_cell[cell_start[q]:cell_start[q + 1]] for q in cells]
+                                  + [by_box[box_start[b]:box_start[b + 1]]])
+            cand = np.unique(cand)
+            d = _periodic_delta(xy[cand] - c, box, per)
             ex = np.maximum(np.abs(d) - 0.5 * (hi - lo), 0.0)
-            inside = (np.hypot(ex[:, 0], ex[:, 1]) <= delta) | (node_box == b)
-            inside &= active
+            inside = (np.hypot(ex[:, 0], ex[:, 1]) <= delta) | (node_box[cand] == b)
+            inside &= active[cand]
             if not inside.any():
                 continue
-            pd = np.sort(dofs_of_node[np.flatnonzero(inside)].indices)
+            pd = np.sort(dofs_of_node[cand[inside]].indices)
             self.patches.append(pd)
             if self.factor_patches:
                 self.patch_solves.append(_factor(k[pd][:, pd], f"patch {b} of K"))
@@ -387,10 +408,10 @@ class Schwarz(HostPreconditioner):
         dof_iface = iface[node]
         rows_l, cols_l, vals_l = [], [], []
         nc = 0
+        dofs_of_node = sp.csr_matrix((np.ones(n), (node, np.arange(n))), shape=(n_nodes, n))
         for key in sorted(groups):
             gn = np.array(sorted(groups[key]))
-            mask = np.isin(node, gn)
-            rows = np.flatnonzero(mask)
+            rows = np.sort(dofs_of_node[gn].indices)  # the DOFs of the group's nodes, ascending
             if rows.size == 0:
                 continue
             u, rr = self._modes(net.nodes, node[rows], comp[rows], rows, net.box, net.periodic)
@@ -407,8 +428,10 @@ class Schwarz(HostPreconditioner):
         kig_phi = (k[:, G] @ phi_g[G]).tocsr()  # (n, nc): K_·Γ Φ_Γ
         ext_r, ext_c, ext_v = [], [], []
         dof_box = node_box[node]
-        for bb in np.unique(dof_box[~dof_iface]):
-            I = np.flatnonzero((dof_box == bb) & ~dof_iface)
+        interior = np.flatnonzero(~dof_iface)
+        order = interior[np.argsort(dof_box[interior], kind="stable")]  # interior DOFs grouped by box, ascending
+        boxes_i, starts = np.unique(dof_box[order], return_index=True)
+        for bb, I in zip(boxes_i, np.split(order, starts[1:])):
             rhs = kig_phi[I]
             cols = np.unique(rhs.indices)
             if cols.size == 0:
