@@ -119,6 +119,11 @@ def test_geneo_process_pool_gives_the_serial_answer(refs, monkeypatch):
     assert len(serial.patches) >= 5  # patch 0 + at least two chunks: the pool really runs
     assert serial.geneo_counts == pooled.geneo_counts
     assert abs(serial.phi - pooled.phi).max() == 0.0 and abs(serial.kc - pooled.kc).max() == 0.0
+    # the start method a CUDA process takes (state pickled to forkserver workers) gives the same answer
+    orig = schwarz._map_chunks
+    monkeypatch.setattr(schwarz, "_map_chunks", lambda st, ch, w: orig(st, ch, w, start_method="forkserver"))
+    served = Schwarz(model, sp.csr_matrix(k), coarse="geneo", geneo_workers=2, **OPTS)
+    assert serial.geneo_counts == served.geneo_counts and abs(serial.phi - served.phi).max() == 0.0
 
 
 def test_solver_errors_survive_pickling():

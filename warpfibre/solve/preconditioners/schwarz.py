@@ -179,22 +179,56 @@ def _geneo_chunk(task) -> list[tuple[int, np.ndarray]]:
     return out
 
 
-def _map_chunks(state, chunks, workers: int) -> list:
-    """_geneo_chunk over ``chunks``: in ``workers`` forked processes, or serially (1 worker, one chunk, no fork)."""
+def _set_pool_state(state) -> None:
+    global _POOL_STATE
+    _POOL_STATE = state
+
+
+def _cuda_in_process() -> bool:
+    """Whether this process has CUDA devices through Warp (forking it could deadlock a child: use forkserver)."""
+    import sys
+
+    wp = sys.modules.get("warp")
+    if wp is None:
+        return False
+    try:
+        return wp.get_cuda_device_count() > 0
+    except Exception:  # noqa: BLE001 - when in doubt, take the safe start method
+        return True
+
+
+def _map_chunks(state, chunks, workers: int, start_method: str | None = None) -> list:
+    """_geneo_chunk over ``chunks`` in ``workers`` processes, or serially (1 worker or one chunk).
+
+    Start method: ``fork`` (the state is inherited, nothing is pickled) unless the process holds CUDA
+    devices, where forking a multi-threaded CUDA process may deadlock the child: then ``forkserver``,
+    with the state pickled once per worker.
+    """
     global _POOL_STATE
     import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
 
-    _POOL_STATE = state
-    try:
-        workers = min(int(workers), len(chunks))
-        if workers <= 1 or "fork" not in mp.get_all_start_methods():
+    workers = min(int(workers), len(chunks))
+    methods = mp.get_all_start_methods()
+    if start_method is None:
+        start_method = "forkserver" if _cuda_in_process() else "fork"
+    if workers <= 1 or start_method not in methods:
+        _POOL_STATE = state
+        try:
             return [_geneo_chunk(c) for c in chunks]
-        from concurrent.futures import ProcessPoolExecutor
-
-        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("fork")) as pool:
-            return list(pool.map(_geneo_chunk, chunks))
-    finally:
-        _POOL_STATE = None
+        finally:
+            _POOL_STATE = None
+    ctx = mp.get_context(start_method)
+    if start_method == "fork":
+        _POOL_STATE = state
+        try:
+            with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+                return list(pool.map(_geneo_chunk, chunks))
+        finally:
+            _POOL_STATE = None
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_set_pool_state,
+                             initargs=(state,)) as pool:
+        return list(pool.map(_geneo_chunk, chunks))
 
 
 class Schwarz(HostPreconditioner):
