@@ -1,22 +1,31 @@
-"""Two-level Schwarz (GDSW) applied entirely on the Warp device: dense patch inverses + dense coarse inverse.
+"""Two-level Schwarz (GDSW/GenEO) applied entirely on the Warp device: dense patch factors + dense coarse inverse.
 
 Same patches and coarse space Φ as :class:`~.schwarz.Schwarz` (its setup is
 reused); what changes is how the local problems are solved:
 
-* each patch matrix K_pp is diagonally scaled (S_p = diag(K_pp)^-½), Cholesky-
-  checked (not SPD or a pivot ≤ 1e-14 → ``NetworkCannotBearShear("mechanism")``)
-  and inverted densely on the host with batched numpy/LAPACK (patches padded
-  with identity to size classes of 32); B_p = (S_p K_pp S_p)⁻¹ is symmetrised
-  and uploaded in float64 or float32 (``patch_precision``) as one flat array
-  per ≤ 1 GiB chunk;
+* each patch matrix K_pp is diagonally scaled (S_p = diag(K_pp)^-½) and
+  Cholesky-factorised, S_p K_pp S_p = L_p L_pᵀ (not SPD or a pivot² ≤ 1e-14 →
+  ``NetworkCannotBearShear("mechanism")``, naming the patch). The default
+  storage (``patch_form="cholesky"``) is M_p = L_p⁻¹ as two packed triangles
+  (n_p(n_p + 1) entries), applied as S_p M_pᵀ M_p S_p: positive definite
+  whatever its rounding, so float32 storage (``patch_precision``) is safe.
+  ``patch_form="inverse"`` stores B_p = (S_p K_pp S_p)⁻¹ (n_p² entries, one
+  kernel, but not positive definite in float32 for ill-conditioned patches).
+  The factors are computed on the host with batched numpy/LAPACK (patches
+  padded with identity to size classes of 32), or by Warp kernels on the
+  device with ``factor_on="device"``; either way they live in flat arrays of
+  ≤ 1 GiB chunks;
 * coarse level: Φ (and Φᵀ) as device CSR; K_c = ΦᵀKΦ is inverted densely
-  (float64, symmetric) and applied as a device GEMV when n_c ≤
-  ``coarse_dense_max``; beyond that K_c keeps its host sparse LU and only the
-  n_c-vectors Φᵀr / K_c⁻¹Φᵀr cross the bus (``on_device`` is then False).
+  (float64, symmetric, from its Cholesky factor) and applied as a device
+  GEMV when n_c ≤ ``coarse_dense_max``; beyond that K_c keeps its host sparse
+  LU and only the n_c-vectors Φᵀr / K_c⁻¹Φᵀr cross the bus (``on_device``
+  is then False).
 
-apply(r, z): z = Σ_p R_pᵀ S_p B_p S_p R_p r + Φ K_c⁻¹ Φᵀ r — six Warp launches
-(kernels/schwarz.py), float64 accumulation, the same code on ``cpu`` and
-``cuda``, CUDA-graph capturable when the coarse level is on the device.
+apply(r, z): z = Σ_p R_pᵀ S_p M_pᵀ M_p S_p R_p r + Φ K_c⁻¹ Φᵀ r — six or seven
+Warp launches per chunk set (kernels/schwarz.py), float64 accumulation, the
+same code on ``cpu`` and ``cuda``, CUDA-graph capturable when the coarse level
+is on the device. Measured on one H200 at 300k DOF: 2.7 ms per apply, 1.4×
+its bandwidth floor (BENCHMARKS.md).
 
 Default boxes of 300 DOF with an overlap of 3 l_c (host ``schwarz``: 1,300 / 4.5):
 on a GPU the apply is bandwidth-bound, and studies/bench_patch_tradeoff.py
