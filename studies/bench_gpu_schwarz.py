@@ -50,6 +50,10 @@ ALL_VARIANTS = {
     "box300-ov3-devfactor": {"target_dofs": 300, "overlap": 3.0, "coarse_dense_max": 24000, "factor_on": "device"},
     # GenEO coarse space (host eigensolves at setup): the Mikado fix; coarse ≈ 6 % of the DOFs, kept dense on the device
     "geneo-box1300-ov4.5": {"target_dofs": 1300, "overlap": 4.5, "coarse": "geneo", "coarse_dense_max": 24000},
+    # paper-scale Mikado: 225 patches of ≈ 2,400 DOF cost ≈ 4e12 flops to factorise, ≈ 10 min of host LAPACK
+    # at the rate the H200 host reached (7.5 GFLOPS): factorise on the device instead
+    "geneo-box1300-ov4.5-devfactor": {"target_dofs": 1300, "overlap": 4.5, "coarse": "geneo",
+                                      "coarse_dense_max": 24000, "factor_on": "device"},
     "geneo-box1000-ov3": {"target_dofs": 1000, "overlap": 3.0, "coarse": "geneo", "coarse_dense_max": 24000},
     "geneo-box300-ov3": {"target_dofs": 300, "overlap": 3.0, "coarse": "geneo", "coarse_dense_max": 24000},
 }
