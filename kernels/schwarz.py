@@ -215,8 +215,11 @@ def chol_update(
     aoff: wp.array(dtype=wp.int32),
     A: wp.array(dtype=wp.float64),
 ):
-    """A[i, j] −= L[i, k] L[j, k] for k < j ≤ i (lower trailing block); thread (·, 0, 0) sets L[k, k] = √A[k, k]."""
-    q, a, b = wp.tid()
+    """A[i, j] −= L[i, k] L[j, k] for k < j ≤ i (lower trailing block); thread (·, 0, 0) sets L[k, k] = √A[k, k].
+
+    The row offset a is the fastest launch index, so neighbouring threads touch neighbouring rows of the
+    column-major A (coalesced); L[j, k] is the same for all of them."""
+    q, b, a = wp.tid()
     p = p0 + q
     n = voff[p + 1] - voff[p]
     if k >= n:
