@@ -155,7 +155,8 @@ def coarse_inverse_update(P: SchwarzDevice, kc_new: sp.spmatrix) -> tuple[np.nda
     few coarse vectors whose support meets it: K_new = K_c + E D Eᵀ with E the
     identity columns of those rows S and D = ΔK_c[S, S]. Then
     K_new⁻¹ = C − C_{:S} (I + D C_{SS})⁻¹ D C_{S:} (C = K_c⁻¹), O(n_c²|S|) instead
-    of the O(n_c³) inversion. The result is symmetrised; it is refused (None:
+    of the O(n_c³) inversion. The small factor (I + D C_SS)⁻¹ D is symmetrised, so the
+    result is symmetric to GEMM rounding; it is refused (None:
     invert afresh) when the small system is singular or the relative backward
     error of K_new C_new = I on the changed rows, max|K_S C − I_S| /
     (‖K_S‖_∞ max|C_S|), exceeds 1e-10 (measured 1e-14 on the test sweep).
