@@ -56,6 +56,14 @@ from typing import Any
 import warp as wp
 
 
+@wp.func
+def patch_row(t: wp.int32, row_patch: wp.array(dtype=wp.int32), voff: wp.array(dtype=wp.int32)):
+    """(patch p, its first row o, its size n, the local row i) of patch row t."""
+    p = row_patch[t]
+    o = voff[p]
+    return p, o, voff[p + 1] - o, t - o
+
+
 @wp.kernel
 def patch_gather(
     idx: wp.array(dtype=wp.int32),
@@ -81,10 +89,7 @@ def patch_apply(
 ):
     """Rows row0 … row0 + dim − 1 of the patches whose inverses live in this chunk ``B``."""
     t = row0 + wp.tid()
-    p = row_patch[t]
-    o = voff[p]
-    n = voff[p + 1] - o
-    i = t - o
+    p, o, n, i = patch_row(t, row_patch, voff)
     m = moff[p] + i
     acc = wp.float64(0.0)
     for j in range(n):
@@ -104,10 +109,7 @@ def patch_lower(
 ):
     """tp = M_p rp on rows row0 … of this chunk (M_p lower, packed column-major at moff[p])."""
     t = row0 + wp.tid()
-    p = row_patch[t]
-    o = voff[p]
-    n = voff[p + 1] - o
-    i = t - o
+    p, o, n, i = patch_row(t, row_patch, voff)
     a = moff[p] + i  # address of M[i, 0]; column j + 1 starts n − j entries after column j
     acc = wp.float64(0.0)
     for j in range(i + 1):
@@ -130,10 +132,7 @@ def patch_upper(
 ):
     """z[idx] += s M_pᵀ tp on rows row0 … (M_pᵀ upper, packed column-major after M_p's lower triangle)."""
     t = row0 + wp.tid()
-    p = row_patch[t]
-    o = voff[p]
-    n = voff[p + 1] - o
-    i = t - o
+    p, o, n, i = patch_row(t, row_patch, voff)
     a = moff[p] + n * (n + 1) / 2 + i * (i + 1) / 2 + i  # address of Mᵀ[i, i]; column j + 1 starts j + 1 later
     acc = wp.float64(0.0)
     for j in range(i, n):
@@ -157,10 +156,7 @@ def patch_dense_gather(
 ):
     """Row i of every A_p of this chunk (rows row0 …; A zeroed): s_i K[g, c] s_j for the K entries inside p."""
     t = row0 + wp.tid()
-    p = row_patch[t]
-    o = voff[p]
-    n = voff[p + 1] - o
-    i = t - o
+    p, o, n, i = patch_row(t, row_patch, voff)
     g = idx[t]
     for kk in range(ptr[g], ptr[g + 1]):
         c = col[kk]

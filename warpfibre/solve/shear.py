@@ -94,8 +94,10 @@ def solve_model(
 
         solver_options.pop("symbolic", None)  # a direct-solver cache: nothing to reuse here
         cache = solver_options.pop("precond_cache", None)
+        if solver_options.get("precond") is not None:
+            cache = None  # a preconditioner given explicitly: the cache neither supplies it nor learns from it
         warm = False
-        if cache is not None and solver_options.get("precond") is None:
+        if cache is not None:
             pcg_args = set(inspect.signature(solve_pcg).parameters)
             popts = {k: solver_options.pop(k) for k in list(solver_options) if k not in pcg_args}
             solver_options["precond"] = cache.get(op, solver_options.pop("preconditioner", "auto"), **popts)

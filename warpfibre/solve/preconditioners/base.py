@@ -35,6 +35,16 @@ def base_segment_length(model: NetworkModel) -> float:
     return float(np.mean(model.length[base])) if np.any(base) else float(np.mean(model.length))
 
 
+def inverse_sqrt_diagonal(d: np.ndarray, what: str) -> np.ndarray:
+    """diag^-½ of a block's diagonal ``d`` (its Jacobi scaling); a DOF without stiffness (d ≤ 0) →
+    ``NetworkCannotBearShear("mechanism")`` naming ``what``."""
+    from ...errors import NetworkCannotBearShear
+
+    if not np.all(d > 0):
+        raise NetworkCannotBearShear("mechanism", f"{what}: a DOF has no stiffness (zero diagonal)")
+    return 1.0 / np.sqrt(d)
+
+
 def dof_nodes(model: NetworkModel) -> np.ndarray:
     """(n_dof,) node of each free DOF (hinged nodes own several rotation DOFs)."""
     sd = model.dofs.segment_dofs

@@ -55,7 +55,7 @@ import scipy.sparse.linalg as spla
 from scipy.sparse.csgraph import connected_components
 
 from ...errors import InputError, NetworkCannotBearShear
-from .base import HostPreconditioner, base_segment_length, dof_components, dof_nodes
+from .base import HostPreconditioner, base_segment_length, dof_components, dof_nodes, inverse_sqrt_diagonal
 
 
 def _factor(a: sp.spmatrix, what: str):
@@ -63,10 +63,7 @@ def _factor(a: sp.spmatrix, what: str):
     a = sp.csc_matrix(a)
     if a.shape[0] == 0:
         return lambda b: b
-    d = a.diagonal()
-    if not np.all(d > 0):
-        raise NetworkCannotBearShear("mechanism", f"{what}: a DOF has no stiffness (zero diagonal)")
-    s = 1.0 / np.sqrt(d)
+    s = inverse_sqrt_diagonal(a.diagonal(), what)
     S = sp.diags(s)
     try:
         lu = spla.splu(sp.csc_matrix(S @ a @ S), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
@@ -109,6 +106,7 @@ def coarse_matrix(phi: sp.spmatrix, k: sp.spmatrix, shift: float = 0.0, kc: sp.s
     kc = 0.5 * (kc + kc.T)
     return (kc + shift * sp.diags(kc.diagonal())).tocsc() if shift else sp.csc_matrix(kc)
 
+
 GENEO_CHUNK = 8  # patches per task of the GenEO process pool (fixed: results do not depend on the pool size)
 
 
@@ -133,10 +131,7 @@ def _geneo_patch(state, i: int, nev: int) -> tuple[int, np.ndarray]:
     k, cut, mult, patches, tau, _, nev_max = state
     pd = patches[i]
     a = k[pd][:, pd]
-    d = a.diagonal()
-    if not np.all(d > 0):
-        raise NetworkCannotBearShear("mechanism", f"patch {i} of K: a DOF has no stiffness (zero diagonal)")
-    s = 1.0 / np.sqrt(d)
+    s = inverse_sqrt_diagonal(a.diagonal(), f"patch {i} of K")
     w_ = 1.0 / mult[pd]
     S, DS = sp.diags(s), sp.diags(w_ * s)
     bn = (S @ Schwarz._neumann(k, cut, pd) @ S).tocsc()
@@ -209,26 +204,21 @@ def _map_chunks(state, chunks, workers: int, start_method: str | None = None) ->
     from concurrent.futures import ProcessPoolExecutor
 
     workers = min(int(workers), len(chunks))
-    methods = mp.get_all_start_methods()
     if start_method is None:
         start_method = "forkserver" if _cuda_in_process() else "fork"
-    if workers <= 1 or start_method not in methods:
-        _POOL_STATE = state
-        try:
+    parallel = workers > 1 and start_method in mp.get_all_start_methods()
+    if parallel and start_method != "fork":
+        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context(start_method),
+                                 initializer=_set_pool_state, initargs=(state,)) as pool:
+            return list(pool.map(_geneo_chunk, chunks))
+    _POOL_STATE = state  # serial, or inherited by the forked workers
+    try:
+        if not parallel:
             return [_geneo_chunk(c) for c in chunks]
-        finally:
-            _POOL_STATE = None
-    ctx = mp.get_context(start_method)
-    if start_method == "fork":
-        _POOL_STATE = state
-        try:
-            with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-                return list(pool.map(_geneo_chunk, chunks))
-        finally:
-            _POOL_STATE = None
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_set_pool_state,
-                             initargs=(state,)) as pool:
-        return list(pool.map(_geneo_chunk, chunks))
+        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("fork")) as pool:
+            return list(pool.map(_geneo_chunk, chunks))
+    finally:
+        _POOL_STATE = None
 
 
 class Schwarz(HostPreconditioner):
@@ -355,7 +345,7 @@ class Schwarz(HostPreconditioner):
         self.geneo_counts = []
         kc = None
         if coarse in ("gdsw", "gdsw+geneo") and nb > 1:
-            self.phi = self._gdsw(model, k, node, comp, node_box, active, lc)
+            self.phi = self._gdsw(model, k, node, comp, node_box, active, dofs_of_node)
         if coarse in ("geneo", "gdsw+geneo") and len(self.patches) > 1:
             t_e = time.perf_counter()
             blocks = self._geneo(model, k, geneo_tau, geneo_nev, geneo_max, geneo_workers)
@@ -420,7 +410,7 @@ class Schwarz(HostPreconditioner):
         keep = s > 1e-10 * max(s.max(), 1e-300)
         return u[:, keep], rows
 
-    def _gdsw(self, model, k, node, comp, node_box, active, lc):
+    def _gdsw(self, model, k, node, comp, node_box, active, dofs_of_node):
         net = model.network
         n = self.n
         seg = net.segments
@@ -442,7 +432,6 @@ class Schwarz(HostPreconditioner):
         dof_iface = iface[node]
         rows_l, cols_l, vals_l = [], [], []
         nc = 0
-        dofs_of_node = sp.csr_matrix((np.ones(n), (node, np.arange(n))), shape=(n_nodes, n))
         for key in sorted(groups):
             gn = np.array(sorted(groups[key]))
             rows = np.sort(dofs_of_node[gn].indices)  # the DOFs of the group's nodes, ascending

@@ -46,7 +46,7 @@ import scipy.sparse as sp
 import warp as wp
 
 from ...errors import InputError, NetworkCannotBearShear
-from .base import Preconditioner, base_segment_length
+from .base import Preconditioner, base_segment_length, inverse_sqrt_diagonal
 from .schwarz import Schwarz
 
 CHUNK_BYTES = 1 << 30  # one Warp array of patch inverses stays below 2^31 bytes (int32 strides)
@@ -74,6 +74,7 @@ def _scaled_batches(k: sp.csr_matrix, patches: list[np.ndarray], S: list):
     """Yield (members, A, L): batches of scaled patch matrices S K_pp S (padded with identity to a size class)
     and their batched Cholesky factors; fills ``S[p]`` = diag(K_pp)^-½. Not SPD, or a pivot² ≤ 1e-14 →
     ``NetworkCannotBearShear("mechanism")`` naming the patch."""
+    S[:] = patch_scales(k, patches)
     n_p = np.array([p.size for p in patches])
     cls = -(-n_p // PAD) * PAD
     for c in np.unique(cls):
@@ -85,14 +86,10 @@ def _scaled_batches(k: sp.csr_matrix, patches: list[np.ndarray], S: list):
             for q, p in enumerate(batch):
                 pd = patches[p]
                 a = k[pd][:, pd].toarray()
-                d = a.diagonal()
-                if not np.all(d > 0):
-                    raise NetworkCannotBearShear("mechanism", f"patch {p} of K: a DOF has no stiffness (zero diagonal)")
-                s = 1.0 / np.sqrt(d)
+                s = S[p]
                 m = pd.size
                 A[q, :m, :m] = 0.5 * (a + a.T) * s[:, None] * s[None, :]
                 A[q, np.arange(m, c), np.arange(m, c)] = 1.0
-                S[p] = s
             try:
                 L = np.linalg.cholesky(A)
             except np.linalg.LinAlgError:
@@ -147,13 +144,7 @@ def inverse_factors(k: sp.csr_matrix, patches: list[np.ndarray]) -> tuple[list[n
 def patch_scales(k: sp.csr_matrix, patches: list[np.ndarray]) -> list[np.ndarray]:
     """s_p = diag(K_pp)^-½ per patch (a zero or negative diagonal → ``NetworkCannotBearShear("mechanism")``)."""
     d = k.diagonal()
-    out = []
-    for p, pd in enumerate(patches):
-        dp = d[pd]
-        if not np.all(dp > 0):
-            raise NetworkCannotBearShear("mechanism", f"patch {p} of K: a DOF has no stiffness (zero diagonal)")
-        out.append(1.0 / np.sqrt(dp))
-    return out
+    return [inverse_sqrt_diagonal(d[pd], f"patch {p} of K") for p, pd in enumerate(patches)]
 
 
 PATCH_FORMS = ("cholesky", "inverse")
@@ -373,10 +364,7 @@ class SchwarzDevice(Preconditioner):
                                          "modes): a Cholesky pivot² ≤ 1e-14")
         for i in range(nmax):
             wp.launch(K.tri_inverse_row, dim=(nq, i + 1), inputs=[i, p0, self.voff, aoff_d, A, M], device=dev)
-        moff = np.zeros(n_p.size, dtype=np.int32)
-        moff[p0:p1] = self._moff_np[p0:p1]
-        wp.launch(K.pack_factor, dim=(nq, nmax, nmax),
-                  inputs=[p0, self.voff, aoff_d, wp.array(moff, dtype=wp.int32, device=dev), M, out], device=dev)
+        wp.launch(K.pack_factor, dim=(nq, nmax, nmax), inputs=[p0, self.voff, aoff_d, self.moff, M, out], device=dev)
         del A, M
 
     def set_coarse_matrix(self, kc: sp.spmatrix) -> None:

@@ -241,9 +241,9 @@ class PreconditionerCache:
         last = None if self._key is None else self._solutions.get(self._key)
         if last is None:
             return None
-        w, g = last
+        w, g = last  # record() keeps only γ ≠ 0
         self.warm_starts += 1
-        return w * (gamma / g) if g else w.copy()
+        return w * (gamma / g)
 
     def record(self, w: np.ndarray, gamma: float) -> None:
         """Remember ``w`` (free-DOF fluctuation at ``gamma``) for the pattern of the last :meth:`get`."""
