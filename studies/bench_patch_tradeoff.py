@@ -29,13 +29,13 @@ bench_patch_tradeoff.json / .md to --out after every row.
 from __future__ import annotations
 
 import argparse
-import json
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-from _bench import cpu_model, fmt
+from _bench import cpu_model, fmt, record_variant, run_cases
 
 GAMMA = 1e-5
 
@@ -55,28 +55,27 @@ def iteration_bytes(model, P, patch_itemsize: int) -> dict:
                 total=patch + coarse + matvec + vectors)
 
 
-def run_row(model, k, f, pi_d, box, overlap, coarse, bandwidth) -> dict:
+def run_row(op, k, f, pi_d, box, overlap, coarse, bandwidth) -> dict:
     from bench_gpu_schwarz import potential
 
-    from warpfibre.solve.operator import StiffnessOperator
     from warpfibre.solve.pcg import solve_pcg
     from warpfibre.solve.preconditioners import build_preconditioner
 
-    op = StiffnessOperator(model, device="cpu")
     t = time.perf_counter()
     P = build_preconditioner(op, "schwarz", k=k, target_dofs=box, overlap=overlap, coarse=coarse)
     setup = time.perf_counter() - t
     w, info = solve_pcg(op, GAMMA, rtol=1e-8, precond=P, maxiter=5000)
     n_p = np.array([p.size for p in P.patches])
-    row = dict(box_dofs=box, overlap=overlap, coarse=coarse, patches=len(P.patches), patch_mean=float(n_p.mean()),
-               patch_max=int(n_p.max()), coarse_size=0 if P.phi is None else int(P.phi.shape[1]),
-               host_setup_seconds=setup, iterations=int(info["iterations"]),
-               pi_gap_rel_abs_pi=(potential(k, f, w) - pi_d) / abs(pi_d))
+    row = dict(variant=f"box{box}-ov{overlap:g}", box_dofs=box, overlap=overlap, coarse=coarse,
+               patches=len(P.patches), patch_mean=float(n_p.mean()), patch_max=int(n_p.max()),
+               coarse_size=0 if P.phi is None else int(P.phi.shape[1]), host_setup_seconds=setup,
+               iterations=int(info["iterations"]), pi_gap_rel_abs_pi=(potential(k, f, w) - pi_d) / abs(pi_d))
     for prec, size in (("float64", 8), ("float32", 4)):
-        b = iteration_bytes(model, P, size)
+        b = iteration_bytes(op.model, P, size)
         row[f"bytes_per_iteration_{prec}"] = b["total"]
         row[f"predicted_gpu_solve_seconds_{prec}"] = row["iterations"] * b["total"] / bandwidth
-    row["patch_bytes_float64"] = iteration_bytes(model, P, 8)["patch"]
+        if prec == "float64":
+            row["patch_bytes_float64"] = b["patch"]
     return row
 
 
@@ -87,10 +86,12 @@ def to_markdown(meta, results) -> str:
                "patch GB (f64) | iterations | Π gap / abs Π | predicted GPU solve ms f64 / f32 |")
     out.append("|---|---|---|---|---|---|---|---|---|---|---|")
     for r in results:
-        for v in r.get("rows", []):
+        if "error" in r:
+            out.append(f"| {r['case']} | - | - | - | - | error: {r['error'][:80]} | | | | | |")
+        for v in r.get("variants", []):
             if "error" in v:
-                out.append(f"| {r['case']} | {r.get('n_dof')} | {v['box_dofs']} | {v['overlap']} | - | "
-                           f"error: {v['error'][:80]} | | | | | |")
+                out.append(f"| {r['case']} | {r.get('n_dof')} | {v['variant']} | | - | error: {v['error'][:80]} | "
+                           "| | | | |")
                 continue
             out.append(
                 f"| {r['case']} | {r['n_dof']} | {v['box_dofs']} | {v['overlap']} | {v['coarse']} | "
@@ -101,12 +102,32 @@ def to_markdown(meta, results) -> str:
     return "\n".join(out) + "\n"
 
 
-def main() -> None:
+def run_case(spec: str, args, results: list, write) -> None:
+    """One ``name:size`` case: build, direct referee, then every (box, overlap) row."""
     from bench_gpu_schwarz import build_case, direct_reference
 
     from warpfibre.solve.direct import assemble_load, assemble_stiffness
     from warpfibre.solve.operator import StiffnessOperator
+    from warpfibre.solve.preconditioners import auto_coarse
 
+    name, size = spec.split(":")
+    model, rec = build_case(name, small=True, size=float(size))
+    rec["case"] = spec
+    results.append(rec)
+    op = StiffnessOperator(model, device="cpu")
+    ke = op.element_matrices()
+    k = assemble_stiffness(model, ke).tocsr()
+    f = assemble_load(model, ke, GAMMA)
+    _, pi_d = direct_reference(k, f, rec, model.dof_coordinates())
+    rec["variants"] = []
+    coarse = auto_coarse(model)  # GenEO for Mikado, GDSW otherwise (what `auto` builds)
+    for box in map(int, args.boxes.split(",")):
+        for ov in map(float, args.overlaps.split(",")):
+            record_variant(rec, spec, f"box{box}-ov{ov:g}",
+                           lambda: run_row(op, k, f, pi_d, box, ov, coarse, args.bandwidth), write)
+
+
+def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="out/bench_patch_tradeoff")
     ap.add_argument("--cases", default="voronoi:2000,voronoi:8000")
@@ -116,36 +137,8 @@ def main() -> None:
     args = ap.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    meta = dict(cpu=cpu_model(), bandwidth=args.bandwidth, command=" ".join(__import__("sys").argv))
-    results: list = []
-
-    def write():
-        (out / "bench_patch_tradeoff.json").write_text(json.dumps({"meta": meta, "results": results}, indent=1,
-                                                                  default=str))
-        (out / "bench_patch_tradeoff.md").write_text(to_markdown(meta, results))
-
-    for spec in args.cases.split(","):
-        name, size = spec.split(":")
-        model, rec = build_case(name, small=True, size=float(size))
-        rec["case"] = spec
-        results.append(rec)
-        op = StiffnessOperator(model, device="cpu")
-        ke = op.element_matrices()
-        k = assemble_stiffness(model, ke).tocsr()
-        f = assemble_load(model, ke, GAMMA)
-        _, pi_d = direct_reference(k, f, rec, model.dof_coordinates())
-        rec["rows"] = []
-        coarse = "geneo" if name == "mikado" else "gdsw"
-        for box in map(int, args.boxes.split(",")):
-            for ov in map(float, args.overlaps.split(",")):
-                try:
-                    row = run_row(model, k, f, pi_d, box, ov, coarse, args.bandwidth)
-                except Exception as e:  # record and go on
-                    row = dict(box_dofs=box, overlap=ov, error=f"{type(e).__name__}: {str(e)[:300]}")
-                rec["rows"].append(row)
-                print(spec, json.dumps(row, default=str), flush=True)
-                write()
-    write()
+    meta = dict(cpu=cpu_model(), bandwidth=args.bandwidth, command=" ".join(sys.argv))
+    results = run_cases(args.cases, run_case, args, out, "bench_patch_tradeoff", meta, to_markdown)
     print(to_markdown(meta, results))
 
 
