@@ -107,10 +107,11 @@ def bench_sizes(args, rows):
             if pre == "amg" and model.n_dof > args.slow_max:
                 continue
             try:
-                P, tsetup = med(lambda: build_preconditioner(op, pre, **opts), 1 if model.n_dof > 1e5 else args.repeat)
+                P, tsetup = med(lambda: build_preconditioner(op, pre, **opts), 1 if model.n_dof > 3e4 else args.repeat)
                 graph = _graph(op, P)
                 (w, info), tsolve = med(lambda: solve_pcg(op, GAMMA, rtol=1e-8, precond=P, maxiter=20000, graph=graph),
-                                        1 if pre != "schwarz" else args.repeat)
+                                        args.repeat if pre == "schwarz_device" or (pre == "schwarz" and model.n_dof <= 1e5)
+                                        else 1)
                 err = (pot(k, f, w) - pi_ref) / h
                 rows.append({"table": "size", "n_dof": model.n_dof, "method": f"pcg-{pre}{opts or ''}",
                              "setup_s": tsetup, "solve_s": tsolve, "iterations": info["iterations"],
@@ -118,6 +119,7 @@ def bench_sizes(args, rows):
             except Exception as e:  # record, keep going
                 rows.append({"table": "size", "n_dof": model.n_dof, "method": f"pcg-{pre}", "error": str(e)[:160]})
             print(rows[-1], flush=True)
+            args.flush(rows)
 
 
 def bench_tolerance(args, rows):
@@ -231,20 +233,28 @@ def main():
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--out", default="bench_out")
     ap.add_argument("--parts", nargs="+", default=["sizes", "tolerance", "precision", "elements"])
+    ap.add_argument("--device-schwarz", action="store_true", help="also time schwarz_device on a CPU device")
     args = ap.parse_args()
     # on CUDA the device Schwarz first (its apply runs in Warp kernels, CUDA-graph captured); host Schwarz
     # copies r and z over the bus every iteration
-    args.preconditioners = ([("schwarz_device", {"coarse_dense_max": 24000})] if args.device.startswith("cuda") else []) + [
+    device_variants = [("schwarz_device", {"coarse_dense_max": 24000}),
+                       ("schwarz_device", {"coarse_dense_max": 24000, "factor_on": "device"})]
+    on_device = args.device.startswith("cuda") or args.device_schwarz
+    args.preconditioners = (device_variants if on_device else []) + [
         ("schwarz", {}), ("amg", {}), ("block_jacobi", {})]
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     meta = {"device": args.device, "cpu": cpu_model(), "repeat": args.repeat, "cholmod": HAVE_CHOLMOD}
     rows = []
+    # every finished row is on disk at once: a lease that runs out keeps what it measured
+    args.flush = lambda rows: (out / "bench.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=1,
+                                                                           default=str))
     for part, fn in [("sizes", bench_sizes), ("tolerance", bench_tolerance), ("precision", bench_precision),
                      ("elements", bench_elements)]:
         if part in args.parts:
             fn(args, rows)
-            (out / "bench.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=1, default=str))
+            args.flush(rows)
+            (out / "bench.md").write_text(markdown(rows, meta))
     (out / "bench.md").write_text(markdown(rows, meta))
     if any(r["table"] == "tolerance" for r in rows):
         figure(rows, out / "error_vs_time.png")

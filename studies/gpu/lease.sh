@@ -12,7 +12,7 @@ case $step in
   matvec)  timeout "${T:-300}" python3 bench_matvec.py --device cuda:0 --out "$OUT/matvec" "$@" ;;
   voronoi) timeout "${T:-540}" python3 bench_gpu_schwarz.py --device cuda:0 --cases voronoi --out "$OUT/voronoi" "$@" ;;
   mikado)  timeout "${T:-540}" python3 bench_gpu_schwarz.py --device cuda:0 --cases mikado --out "$OUT/mikado" "$@" ;;
-  solver)  timeout "${T:-540}" python3 bench_solver.py --device cuda:0 --parts sizes --sizes 1e4 1e5 3e5 --repeat 3 \
+  solver)  timeout "${T:-540}" python3 bench_solver.py --device cuda:0 --parts sizes --sizes 1e4 3e4 1e5 3e5 --repeat 3 \
              --out "$OUT/solver" "$@" ;;
   probe)   timeout "${T:-540}" python3 gpu_probe.py --device cuda:0 --out "$OUT/probe" "$@" ;;
   *) echo "unknown step $step"; exit 2 ;;
