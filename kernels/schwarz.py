@@ -38,6 +38,12 @@ and packed into the two-triangle layout above:
 * :data:`tri_inverse_row`: row i of M = L⁻¹ from rows < i;
 * :data:`pack_factor`: M_p → the packed lower / upper triangles of a chunk.
 
+The same gather and Cholesky kernels also factor the dense coarse matrix on
+the device (one "patch" of n_c rows), whose inverse is then formed without
+long serial loops: :data:`tri_inverse_scale` / :data:`tri_inverse_update`
+(M = L⁻¹ by right-looking forward substitution, one rank-1 update per row)
+and :data:`gram_lower` (C = S MᵀM S = K_c⁻¹, both triangles).
+
 Coarse level, z += Φ C Φᵀ r, C = (ΦᵀKΦ)⁻¹ dense float64 (symmetric):
 
 * :data:`csr_rows_lanes`: y[c] += Σ_k v[k] x[col[k]] over row c of a CSR
@@ -274,6 +280,44 @@ def pack_factor(
     v = type(out[0])(M[aoff[p] + r * n + c])
     out[moff[p] + c * n - c * (c - 1) / 2 + (r - c)] = v  # M[r, c] in column c of the lower triangle
     out[moff[p] + n * (n + 1) / 2 + r * (r + 1) / 2 + c] = v  # Mᵀ[c, r] in column r of the upper triangle
+
+
+@wp.kernel
+def tri_inverse_scale(k: wp.int32, n: wp.int32, A: wp.array(dtype=wp.float64), M: wp.array(dtype=wp.float64)):
+    """Step k of M = L⁻¹ for one dense matrix (L column-major in A, M row-major and zeroed at the start, read as
+    the identity): row k of M is final once divided by L[k, k] (its columns 0 … k)."""
+    j = wp.tid()
+    if j == k:  # no earlier step touched M[k, k]: it is still the identity's 1
+        M[k * n + k] = wp.float64(1.0) / A[k + k * n]
+    else:
+        M[k * n + j] = M[k * n + j] / A[k + k * n]
+
+
+@wp.kernel
+def tri_inverse_update(k: wp.int32, n: wp.int32, A: wp.array(dtype=wp.float64), M: wp.array(dtype=wp.float64)):
+    """Step k, after :data:`tri_inverse_scale`: M[i, j] −= L[i, k] M[k, j] for i > k, j ≤ k (right-looking
+    forward substitution of L M = I, all columns at once: a rank-1 update per step, no long serial loop)."""
+    a, j = wp.tid()
+    i = k + 1 + a
+    M[i * n + j] = M[i * n + j] - A[i + k * n] * M[k * n + j]
+
+
+@wp.kernel
+def gram_lower(
+    n: wp.int32, s: wp.array(dtype=wp.float64), M: wp.array(dtype=wp.float64), C: wp.array(dtype=wp.float64)
+):
+    """C = S MᵀM S for lower-triangular M (row-major), S = diag(s): C[i, j] = s_i s_j Σ_{k ≥ i} M[k, i] M[k, j]
+    for j ≤ i, written to both triangles (j is the fastest launch index: M[k, j] is read coalesced, M[k, i] is
+    broadcast)."""
+    i, j = wp.tid()
+    if j > i:
+        return
+    acc = wp.float64(0.0)
+    for kk in range(i, n):
+        acc += M[kk * n + i] * M[kk * n + j]
+    acc = s[i] * s[j] * acc
+    C[i * n + j] = acc
+    C[j * n + i] = acc
 
 
 @wp.kernel

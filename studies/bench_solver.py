@@ -115,7 +115,8 @@ def bench_sizes(args, rows):
                 err = (pot(k, f, w) - pi_ref) / h
                 rows.append({"table": "size", "n_dof": model.n_dof, "method": f"pcg-{pre}{opts or ''}",
                              "setup_s": tsetup, "solve_s": tsolve, "iterations": info["iterations"],
-                             "rel_energy_error": err, "per_iteration_ms": 1e3 * tsolve / max(1, info["iterations"])})
+                             "rel_energy_error": err, "per_iteration_ms": 1e3 * tsolve / max(1, info["iterations"]),
+                             "setup_parts": getattr(P, "setup_times", None), "info": getattr(P, "info", None)})
             except Exception as e:  # record, keep going
                 rows.append({"table": "size", "n_dof": model.n_dof, "method": f"pcg-{pre}", "error": str(e)[:160]})
             print(rows[-1], flush=True)

@@ -7,6 +7,9 @@ export PYTHONPATH=/tmp/gw:$PWD PYTHONUNBUFFERED=1 WARP_CACHE_PATH=/tmp/wc
 ln -sfn ../kernels warpfibre/kernels   # warpfibre is not installed there: the kernels subpackage by symlink
 cd studies
 nvidia-smi --query-gpu=name,memory.total,clocks.max.sm --format=csv > "$OUT/nvidia-smi.csv" 2>&1
+python3 -c "import numpy as np, time, os; a = np.random.rand(4000, 4000); t = time.perf_counter(); a @ a; \
+print('host dgemm GFLOPS', round(2 * 4000**3 / (time.perf_counter() - t) / 1e9), 'cpus', os.cpu_count())" \
+  > "$OUT/host.txt" 2>&1
 step=$1; shift
 case $step in
   matvec)  timeout "${T:-300}" python3 bench_matvec.py --device cuda:0 --out "$OUT/matvec" "$@" ;;

@@ -111,13 +111,15 @@ def test_device_update_matches_a_fresh_device_build_and_leaves_the_original(swee
     np.testing.assert_allclose(zq.numpy(), zf.numpy(), rtol=1e-9, atol=1e-9 * np.abs(zf.numpy()).max())
 
 
-def test_device_coarse_inverse_low_rank_update(sweep, monkeypatch):
+@pytest.mark.parametrize("factor_on", ["host", "device"])
+def test_device_coarse_inverse_low_rank_update(sweep, monkeypatch, factor_on):
     """The Woodbury-updated coarse inverse equals a fresh inversion of the new K_c (same Φ) to what
-    K_c's conditioning allows, touches only a few of its rows, and the fallback (fresh inverse) agrees."""
+    K_c's conditioning allows, touches only a few of its rows, and the fallback (fresh inverse) agrees —
+    with the first inverse from LAPACK or from the device kernels (then downloaded for the update)."""
     import warpfibre.solve.preconditioners.update as upd
 
     _, op0, k0 = sweep(1e3, 1e11)
-    P0 = build_preconditioner(op0, "schwarz_device", k=k0, **OPTS)
+    P0 = build_preconditioner(op0, "schwarz_device", k=k0, factor_on=factor_on, **OPTS)
     _, op1, k1 = sweep(1e-3, 1e11)
     Q = updated_schwarz(P0, k0, k1)
     assert "rank-" in Q.info["update"]

@@ -228,8 +228,8 @@ def test_patch_storage_split_over_chunks(refs, pre, monkeypatch, form):
 
 def test_factors_computed_on_the_device(refs, pre):
     """factor_on="device" (dense gather from K's CSR, right-looking Cholesky, row-wise L⁻¹, packing — all Warp
-    kernels) stores the host's inverse Cholesky factors to ~cond·eps and passes the hard-case referee; a bad
-    combination of options is refused."""
+    kernels) stores the host's inverse Cholesky factors and dense coarse inverse to ~cond·eps and passes the
+    hard-case referee; a bad combination of options is refused."""
     name = "incl_mu1e6_k1e13"
     model, op, k, f, w_ref, pi_ref = refs(name)
     small = dict(target_dofs=80, overlap=2.0)  # ≈ 200-DOF patches: the CPU backend runs these kernels on one thread
@@ -238,6 +238,14 @@ def test_factors_computed_on_the_device(refs, pre):
     for (_, _, a), (_, _, b) in zip(host.chunks, dev.chunks):
         a, b = a.numpy(), b.numpy()
         assert np.abs(a - b).max() <= 1e-7 * np.abs(a).max()
+    # the dense coarse inverse, formed by the device kernels: K_c C = I to the conditioning, equal to LAPACK's
+    assert dev.nc == host.nc > 100 and dev._cinv_host is None
+    c_host, c_dev = host.cinv_host, dev.cinv_host
+    assert np.array_equal(c_dev, c_dev.T)
+    assert np.abs(c_dev - c_host).max() <= 1e-8 * np.abs(c_host).max()
+    kc, eye = dev.kc.toarray(), np.eye(dev.nc)
+    res_dev, res_host = np.abs(kc @ c_dev - eye).max(), np.abs(kc @ c_host - eye).max()
+    assert res_dev <= 10 * res_host, (res_dev, res_host)  # as good a K_c⁻¹ as LAPACK's, at this contrast
     w, info = solve_pcg(op, GAMMA, rtol=1e-10, precond=dev)
     assert potential(k, f, w) <= pi_ref + 1e-10 * abs(pi_ref)
     _, info_h = solve_pcg(op, GAMMA, rtol=1e-10, precond=host)

@@ -368,9 +368,14 @@ class SchwarzDevice(Preconditioner):
         del A, M
 
     def set_coarse_matrix(self, kc: sp.spmatrix) -> None:
-        """Invert K_c = ΦᵀKΦ: dense on the device when n_c ≤ coarse_dense_max, else a host sparse LU."""
+        """Invert K_c = ΦᵀKΦ: dense when n_c ≤ coarse_dense_max (by LAPACK on the host, or by Warp kernels on
+        the device with ``factor_on="device"``), else a host sparse LU."""
         self.kc = kc
-        if self.nc <= self.coarse_dense_max:
+        if self.nc <= self.coarse_dense_max and self.factor_on == "device":
+            self.cinv = self._coarse_inverse_on_device(sp.csr_matrix(kc))
+            self._cinv_host = None  # downloaded when a low-rank update asks for it
+            self.coarse_on_device, self.coarse_solve = True, None
+        elif self.nc <= self.coarse_dense_max:
             cinv = dense_inverses(sp.csr_matrix(kc), [np.arange(self.nc)])
             s = cinv[1][0]
             c = cinv[0][0] * s[:, None] * s[None, :]
@@ -386,10 +391,54 @@ class SchwarzDevice(Preconditioner):
         """Use the dense (n_c, n_c) float64 ``cinv`` = K_c⁻¹ of ``kc`` on the device (a host copy is kept for
         low-rank updates, :func:`~.update.updated_schwarz`)."""
         self.kc = kc
-        self.cinv_host = np.ascontiguousarray(cinv, dtype=np.float64)
-        self.cinv = wp.array(self.cinv_host.ravel(), dtype=wp.float64, device=self.device)
+        self._cinv_host = np.ascontiguousarray(cinv, dtype=np.float64)
+        self.cinv = wp.array(self._cinv_host.ravel(), dtype=wp.float64, device=self.device)
         self.coarse_on_device, self.coarse_solve = True, None
         self.on_device = True
+
+    @property
+    def cinv_host(self) -> np.ndarray:
+        """The dense (n_c, n_c) float64 K_c⁻¹ on the host (downloaded once if it was formed on the device)."""
+        if getattr(self, "_cinv_host", None) is None:
+            self._cinv_host = self.cinv.numpy().reshape(self.nc, self.nc)
+        return self._cinv_host
+
+    def _coarse_inverse_on_device(self, kc: sp.csr_matrix) -> wp.array:
+        """K_c⁻¹ (n_c² float64, symmetric) formed by Warp kernels: the scaled K_c gathered densely from its CSR,
+        right-looking Cholesky L Lᵀ = S K_c S, M = L⁻¹, C = S MᵀM S (kernels/schwarz.py, "device setup").
+        A pivot² ≤ 1e-14 (the host criterion) → NetworkCannotBearShear("mechanism")."""
+        K = _kernels()
+        dev = self.device
+        n = self.nc
+        if n * n >= 2**31:
+            raise InputError(f"schwarz_device: a dense coarse inverse of n_c = {n} exceeds int32 indexing; lower "
+                             "coarse_dense_max")
+        s = inverse_sqrt_diagonal(kc.diagonal(), "coarse matrix")
+        i32 = dict(dtype=wp.int32, device=dev)
+        one = wp.zeros(1, **i32)
+        voff = wp.array(np.array([0, n], dtype=np.int32), **i32)
+        s_d = wp.array(s, dtype=wp.float64, device=dev)
+        A = wp.zeros(n * n, dtype=wp.float64, device=dev)
+        wp.launch(K.patch_dense_gather, dim=n, inputs=[wp.array(np.arange(n, dtype=np.int32), **i32), s_d,
+                                                       wp.zeros(n, **i32), voff, one, 0, *_csr_arrays(kc, dev), A],
+                  device=dev)
+        bad = wp.zeros(1, **i32)
+        for kk in range(n):
+            wp.launch(K.chol_scale, dim=(1, n - kk), inputs=[kk, 0, voff, one, A, bad], device=dev)
+            w = max(1, n - kk - 1)
+            wp.launch(K.chol_update, dim=(1, w, w), inputs=[kk, 0, voff, one, A], device=dev)
+        if int(bad.numpy()[0]):
+            raise NetworkCannotBearShear("mechanism", "the coarse matrix is (numerically) singular: a Cholesky "
+                                         "pivot² ≤ 1e-14")
+        M = wp.zeros(n * n, dtype=wp.float64, device=dev)
+        for kk in range(n):
+            wp.launch(K.tri_inverse_scale, dim=kk + 1, inputs=[kk, n, A, M], device=dev)
+            if kk + 1 < n:
+                wp.launch(K.tri_inverse_update, dim=(n - kk - 1, kk + 1), inputs=[kk, n, A, M], device=dev)
+        del A
+        C = wp.empty(n * n, dtype=wp.float64, device=dev)
+        wp.launch(K.gram_lower, dim=(n, n), inputs=[n, s_d, M, C], device=dev)
+        return C
 
     def apply(self, r: wp.array, z: wp.array) -> None:
         K = _kernels()
