@@ -50,7 +50,9 @@ Coarse level, z += Φ C Φᵀ r, C = (ΦᵀKΦ)⁻¹ dense float64 (symmetric):
   matrix, ``lanes`` threads per row (strided, atomic sum; y zeroed);
 * :data:`dense_symv_split`: y[i] += Σ_{j in chunk l} C[j, i] x[j], the j range
   split over ``nsplit`` threads per row for parallelism (atomic sum; y zeroed);
-* :data:`csr_add_rows`: z[i] += Σ_k v[k] y[col[k]] (one thread per row).
+* :data:`csr_add_rows`: z[i] += Σ_k v[k] y[col[k]] (one thread per row), or
+  :data:`csr_add_rows_lanes` (``lanes`` threads per row, for the long rows of
+  a GenEO Φ: ≈ 155 entries per row on the paper-scale Mikado network).
 
 Identical code on ``cpu`` and ``cuda`` (lanes = nsplit = 1 on the CPU).
 """
@@ -210,17 +212,17 @@ def chol_scale(
 
 
 @wp.kernel
-def chol_update(
+def chol_panel(
     k: wp.int32,
+    kend: wp.int32,
     p0: wp.int32,
     voff: wp.array(dtype=wp.int32),
     aoff: wp.array(dtype=wp.int32),
     A: wp.array(dtype=wp.float64),
 ):
-    """A[i, j] −= L[i, k] L[j, k] for k < j ≤ i (lower trailing block); thread (·, 0, 0) sets L[k, k] = √A[k, k].
-
-    The row offset a is the fastest launch index, so neighbouring threads touch neighbouring rows of the
-    column-major A (coalesced); L[j, k] is the same for all of them."""
+    """Inside the panel of columns … kend − 1: A[i, j] −= L[i, k] L[j, k] for k < j < kend, j ≤ i; thread
+    (·, 0, 0) sets L[k, k] = √A[k, k]. The row offset a is the fastest launch index (column-major A:
+    neighbouring threads touch neighbouring rows)."""
     q, b, a = wp.tid()
     p = p0 + q
     n = voff[p + 1] - voff[p]
@@ -231,35 +233,104 @@ def chol_update(
         A[base + k + k * n] = wp.sqrt(wp.max(A[base + k + k * n], wp.float64(0.0)))
     i = k + 1 + a
     j = k + 1 + b
-    if b > a or i >= n:
+    if j >= kend or i >= n or i < j:
         return
     A[base + i + j * n] = A[base + i + j * n] - A[base + i + k * n] * A[base + j + k * n]
 
 
 @wp.kernel
-def tri_inverse_row(
-    i: wp.int32,
+def chol_trailing(
+    k0: wp.int32,
+    kend: wp.int32,
+    p0: wp.int32,
+    voff: wp.array(dtype=wp.int32),
+    aoff: wp.array(dtype=wp.int32),
+    A: wp.array(dtype=wp.float64),
+):
+    """After the panel k0 … kend − 1 is factored: the trailing lower block A[i, j] −= Σ_k L[i, k] L[j, k]
+    (i ≥ j ≥ kend; one rank-(kend − k0) update, each thread summing over the panel)."""
+    q, b, a = wp.tid()
+    p = p0 + q
+    n = voff[p + 1] - voff[p]
+    i = kend + a
+    j = kend + b
+    if i >= n or i < j:
+        return
+    base = aoff[p]
+    acc = wp.float64(0.0)
+    for kk in range(k0, kend):
+        acc += A[base + i + kk * n] * A[base + j + kk * n]
+    A[base + i + j * n] = A[base + i + j * n] - acc
+
+
+@wp.kernel
+def tri_inverse_scale(
+    k: wp.int32,
     p0: wp.int32,
     voff: wp.array(dtype=wp.int32),
     aoff: wp.array(dtype=wp.int32),
     A: wp.array(dtype=wp.float64),
     M: wp.array(dtype=wp.float64),
 ):
-    """Row i of M = L⁻¹ (M row-major at aoff, zeroed): M[i, j] = −Σ_{j ≤ k < i} L[i, k] M[k, j] / L[i, i]."""
+    """Row k of M = L⁻¹ (L column-major in A; M row-major at the same offsets, zeroed and read as the
+    identity): final once divided by L[k, k] (its columns 0 … k; no earlier step touched M[k, k])."""
     q, j = wp.tid()
     p = p0 + q
     n = voff[p + 1] - voff[p]
-    if i >= n or j > i:
+    if k >= n:
         return
     base = aoff[p]
-    lii = A[base + i + i * n]
-    if j == i:
-        M[base + i * n + i] = wp.float64(1.0) / lii
+    if j == k:
+        M[base + k * n + k] = wp.float64(1.0) / A[base + k + k * n]
+    else:
+        M[base + k * n + j] = M[base + k * n + j] / A[base + k + k * n]
+
+
+@wp.kernel
+def tri_inverse_panel(
+    k: wp.int32,
+    kend: wp.int32,
+    p0: wp.int32,
+    voff: wp.array(dtype=wp.int32),
+    aoff: wp.array(dtype=wp.int32),
+    A: wp.array(dtype=wp.float64),
+    M: wp.array(dtype=wp.float64),
+):
+    """Inside the row panel … kend − 1: M[i, j] −= L[i, k] M[k, j] for k < i < kend, j ≤ k (right-looking
+    forward substitution of L M = I; j is the fastest launch index: row-major M is read coalesced)."""
+    q, a, j = wp.tid()
+    p = p0 + q
+    n = voff[p + 1] - voff[p]
+    i = k + 1 + a
+    if i >= kend or i >= n:
         return
+    base = aoff[p]
+    M[base + i * n + j] = M[base + i * n + j] - A[base + i + k * n] * M[base + k * n + j]
+
+
+@wp.kernel
+def tri_inverse_trailing(
+    k0: wp.int32,
+    kend: wp.int32,
+    p0: wp.int32,
+    voff: wp.array(dtype=wp.int32),
+    aoff: wp.array(dtype=wp.int32),
+    A: wp.array(dtype=wp.float64),
+    M: wp.array(dtype=wp.float64),
+):
+    """After the row panel k0 … kend − 1 of M is final: M[i, j] −= Σ_k L[i, k] M[k, j] for i ≥ kend,
+    j < kend (M[k, j] = 0 for j > k: the sum starts at max(k0, j))."""
+    q, a, j = wp.tid()
+    p = p0 + q
+    n = voff[p + 1] - voff[p]
+    i = kend + a
+    if i >= n or j >= kend:
+        return
+    base = aoff[p]
     acc = wp.float64(0.0)
-    for kk in range(j, i):
+    for kk in range(wp.max(k0, j), kend):
         acc += A[base + i + kk * n] * M[base + kk * n + j]
-    M[base + i * n + j] = -acc / lii
+    M[base + i * n + j] = M[base + i * n + j] - acc
 
 
 @wp.kernel
@@ -280,26 +351,6 @@ def pack_factor(
     v = type(out[0])(M[aoff[p] + r * n + c])
     out[moff[p] + c * n - c * (c - 1) / 2 + (r - c)] = v  # M[r, c] in column c of the lower triangle
     out[moff[p] + n * (n + 1) / 2 + r * (r + 1) / 2 + c] = v  # Mᵀ[c, r] in column r of the upper triangle
-
-
-@wp.kernel
-def tri_inverse_scale(k: wp.int32, n: wp.int32, A: wp.array(dtype=wp.float64), M: wp.array(dtype=wp.float64)):
-    """Step k of M = L⁻¹ for one dense matrix (L column-major in A, M row-major and zeroed at the start, read as
-    the identity): row k of M is final once divided by L[k, k] (its columns 0 … k)."""
-    j = wp.tid()
-    if j == k:  # no earlier step touched M[k, k]: it is still the identity's 1
-        M[k * n + k] = wp.float64(1.0) / A[k + k * n]
-    else:
-        M[k * n + j] = M[k * n + j] / A[k + k * n]
-
-
-@wp.kernel
-def tri_inverse_update(k: wp.int32, n: wp.int32, A: wp.array(dtype=wp.float64), M: wp.array(dtype=wp.float64)):
-    """Step k, after :data:`tri_inverse_scale`: M[i, j] −= L[i, k] M[k, j] for i > k, j ≤ k (right-looking
-    forward substitution of L M = I, all columns at once: a rank-1 update per step, no long serial loop)."""
-    a, j = wp.tid()
-    i = k + 1 + a
-    M[i * n + j] = M[i * n + j] - A[i + k * n] * M[k * n + j]
 
 
 @wp.kernel
@@ -371,6 +422,26 @@ def csr_add_rows(
 
 
 @wp.kernel
+def csr_add_rows_lanes(
+    ptr: wp.array(dtype=wp.int32),
+    col: wp.array(dtype=wp.int32),
+    val: wp.array(dtype=wp.float64),
+    y: wp.array(dtype=wp.float64),
+    lanes: wp.int32,
+    z: wp.array(dtype=Any),
+):
+    """z[i] += Σ_k v[k] y[col[k]] with ``lanes`` threads per row (strided: a warp reads a long row coalesced;
+    atomic sum into z)."""
+    t = wp.tid()
+    i = t / lanes
+    lane = t - i * lanes
+    acc = wp.float64(0.0)
+    for k in range(ptr[i] + lane, ptr[i + 1], lanes):
+        acc += val[k] * y[col[k]]
+    wp.atomic_add(z, i, type(z[0])(acc))
+
+
+@wp.kernel
 def cast_copy(src: wp.array(dtype=Any), dst: wp.array(dtype=Any)):
     i = wp.tid()
     dst[i] = type(dst[0])(src[i])
@@ -384,6 +455,7 @@ def _register_overloads() -> None:
         wp.overload(patch_gather, {"idx": i1, "s": d1, "r": a1, "rp": d1})
         wp.overload(csr_rows_lanes, {"ptr": i1, "col": i1, "val": d1, "x": a1, "lanes": wp.int32, "y": d1})
         wp.overload(csr_add_rows, {"ptr": i1, "col": i1, "val": d1, "y": d1, "z": a1})
+        wp.overload(csr_add_rows_lanes, {"ptr": i1, "col": i1, "val": d1, "y": d1, "lanes": wp.int32, "z": a1})
         for TB in (wp.float32, wp.float64):
             wp.overload(cast_copy, {"src": wp.array(dtype=TB), "dst": a1})
             wp.overload(patch_apply, {"row0": wp.int32, "idx": i1, "s": d1, "row_patch": i1, "voff": i1, "moff": i1,

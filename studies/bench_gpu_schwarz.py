@@ -46,8 +46,10 @@ ALL_VARIANTS = {
     # n_c ≈ 11k at 300k DOF with 300-DOF boxes: keep the coarse inverse dense on the device (graph-capturable)
     "box300-ov3": {"target_dofs": 300, "overlap": 3.0, "coarse_dense_max": 24000},
     "box600-ov3": {"target_dofs": 600, "overlap": 3.0, "coarse_dense_max": 24000},
-    # the same, patch factors computed by Warp kernels on the device instead of host LAPACK
+    # patch factors and coarse inverse by Warp kernels on the device (the default on CUDA since session 4),
+    # or by host LAPACK (the default before)
     "box300-ov3-devfactor": {"target_dofs": 300, "overlap": 3.0, "coarse_dense_max": 24000, "factor_on": "device"},
+    "box300-ov3-hostfactor": {"target_dofs": 300, "overlap": 3.0, "coarse_dense_max": 24000, "factor_on": "host"},
     # GenEO coarse space (host eigensolves at setup): the Mikado fix; coarse ≈ 6 % of the DOFs, kept dense on the device
     "geneo-box1300-ov4.5": {"target_dofs": 1300, "overlap": 4.5, "coarse": "geneo", "coarse_dense_max": 24000},
     # paper-scale Mikado: 225 patches of ≈ 2,400 DOF cost ≈ 4e12 flops to factorise, ≈ 10 min of host LAPACK

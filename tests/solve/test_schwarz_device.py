@@ -79,6 +79,15 @@ def test_apply_matches_host(refs, pre, name, form):
     zd = z.numpy()
     zr = _host_reference_apply(Pd, k, r)
     assert np.linalg.norm(zd - zr) <= 1e-12 * np.linalg.norm(zr)
+    # the lanes-per-row Φ kernel (chosen on CUDA for long GenEO rows) gives the same z on the CPU backend
+    lanes = Pd.phi_lanes
+    try:
+        Pd.phi_lanes = 8
+        z8 = op.zeros()
+        Pd.apply(op.asarray(r), z8)
+    finally:
+        Pd.phi_lanes = lanes
+    assert np.linalg.norm(z8.numpy() - zd) <= 1e-14 * np.linalg.norm(zd)
     zh = Ph.solve(r)
     assert np.linalg.norm(zd - zh) <= 1e-9 * np.linalg.norm(zh)
     assert abs(r @ (zd - zh)) <= 1e-10 * (r @ zh)  # the M-inner products agree

@@ -174,9 +174,24 @@ def _geneo_chunk(task) -> list[tuple[int, np.ndarray]]:
     return out
 
 
+_THREAD_LIMIT = None  # a worker's BLAS thread limit, kept alive for the worker's lifetime
+
+
+def _limit_blas_threads() -> None:
+    """One BLAS/OpenMP thread per pool worker: the workers already fill the CPUs, and each worker's BLAS
+    starting one thread per CPU oversubscribes them. Measured, GenEO eigensolves of a 52k-DOF Mikado
+    network in 2 workers on 2 vCPUs: 14.5 s with the default threads, 4.2–5.0 s limited; 16 unlimited
+    workers on the 16-core H100 host took 340 s at 293k DOF."""
+    global _THREAD_LIMIT
+    from threadpoolctl import threadpool_limits
+
+    _THREAD_LIMIT = threadpool_limits(limits=1)
+
+
 def _set_pool_state(state) -> None:
     global _POOL_STATE
     _POOL_STATE = state
+    _limit_blas_threads()
 
 
 def _cuda_in_process() -> bool:
@@ -197,7 +212,7 @@ def _map_chunks(state, chunks, workers: int, start_method: str | None = None) ->
 
     Start method: ``fork`` (the state is inherited, nothing is pickled) unless the process holds CUDA
     devices, where forking a multi-threaded CUDA process may deadlock the child: then ``forkserver``,
-    with the state pickled once per worker.
+    with the state pickled once per worker. Each worker runs its BLAS on one thread.
     """
     global _POOL_STATE
     import multiprocessing as mp
@@ -215,7 +230,8 @@ def _map_chunks(state, chunks, workers: int, start_method: str | None = None) ->
     try:
         if not parallel:
             return [_geneo_chunk(c) for c in chunks]
-        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("fork")) as pool:
+        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("fork"),
+                                 initializer=_limit_blas_threads) as pool:
             return list(pool.map(_geneo_chunk, chunks))
     finally:
         _POOL_STATE = None

@@ -12,12 +12,15 @@ reused); what changes is how the local problems are solved:
   ``patch_form="inverse"`` stores B_p = (S_p K_pp S_p)⁻¹ (n_p² entries, one
   kernel, but not positive definite in float32 for ill-conditioned patches).
   The factors are computed on the host with batched numpy/LAPACK (patches
-  padded with identity to size classes of 32), or by Warp kernels on the
-  device with ``factor_on="device"``; either way they live in flat arrays of
-  ≤ 1 GiB chunks;
+  padded with identity to size classes of 32; the default on the CPU
+  backend), or by Warp kernels on the device (``factor_on="device"``, the
+  default on CUDA: blocked right-looking Cholesky and L⁻¹, batched over the
+  patches; measured on one H100 at 300k DOF, unblocked: 2.5 s against 22.7 s
+  of host LAPACK); either way they live in flat arrays of ≤ 1 GiB chunks;
 * coarse level: Φ (and Φᵀ) as device CSR; K_c = ΦᵀKΦ is inverted densely
-  (float64, symmetric, from its Cholesky factor) and applied as a device
-  GEMV when n_c ≤ ``coarse_dense_max``; beyond that K_c keeps its host sparse
+  (float64, symmetric, from its Cholesky factor: LAPACK, or the same device
+  kernels with ``factor_on="device"``) and applied as a device GEMV when
+  n_c ≤ ``coarse_dense_max``; beyond that K_c keeps its host sparse
   LU and only the n_c-vectors Φᵀr / K_c⁻¹Φᵀr cross the bus (``on_device``
   is then False).
 
@@ -179,6 +182,47 @@ def _csr_arrays(m: sp.spmatrix, device) -> tuple:
             wp.array(m.data.astype(np.float64), dtype=wp.float64, device=device))
 
 
+PANEL = 32  # columns per panel of the blocked device Cholesky and L⁻¹
+
+
+def _blocked_cholesky(p0: int, nq: int, nmax: int, voff: wp.array, aoff: wp.array, A: wp.array, bad: wp.array,
+                      device) -> None:
+    """In-place Cholesky L Lᵀ = A_p of the dense column-major matrices p0 … p0 + nq − 1 (sizes from ``voff``,
+    starts ``aoff``, largest ``nmax``), right-looking in panels of PANEL columns: inside a panel one column
+    at a time (:data:`chol_scale`, :data:`chol_panel`), then one rank-PANEL update of the trailing block
+    (:data:`chol_trailing`) — PANEL× fewer threads than column-by-column updates. A pivot² ≤ 1e-14 sets
+    ``bad[0]`` to the patch index + 1."""
+    K = _kernels()
+    for k0 in range(0, nmax, PANEL):
+        kend = min(k0 + PANEL, nmax)
+        for kk in range(k0, kend):
+            wp.launch(K.chol_scale, dim=(nq, nmax - kk), inputs=[kk, p0, voff, aoff, A, bad], device=device)
+            wp.launch(K.chol_panel, dim=(nq, max(1, kend - kk - 1), max(1, nmax - kk - 1)),
+                      inputs=[kk, kend, p0, voff, aoff, A], device=device)
+        if kend < nmax:
+            w = nmax - kend
+            wp.launch(K.chol_trailing, dim=(nq, w, w), inputs=[k0, kend, p0, voff, aoff, A], device=device)
+
+
+def _blocked_lower_inverse(p0: int, nq: int, nmax: int, voff: wp.array, aoff: wp.array, A: wp.array, M: wp.array,
+                           device) -> None:
+    """M_p = L_p⁻¹ (row-major at the same offsets as the column-major L_p in ``A``; ``M`` zeroed) by
+    right-looking forward substitution of L M = I in row panels of PANEL rows: rows inside a panel one at a
+    time (:data:`tri_inverse_scale`, :data:`tri_inverse_panel`), then one rank-PANEL update of all later
+    rows (:data:`tri_inverse_trailing`). No thread runs a loop longer than PANEL."""
+    K = _kernels()
+    for k0 in range(0, nmax, PANEL):
+        kend = min(k0 + PANEL, nmax)
+        for kk in range(k0, kend):
+            wp.launch(K.tri_inverse_scale, dim=(nq, kk + 1), inputs=[kk, p0, voff, aoff, A, M], device=device)
+            if kk + 1 < kend:
+                wp.launch(K.tri_inverse_panel, dim=(nq, kend - kk - 1, kk + 1),
+                          inputs=[kk, kend, p0, voff, aoff, A, M], device=device)
+        if kend < nmax:
+            wp.launch(K.tri_inverse_trailing, dim=(nq, nmax - kend, kend), inputs=[k0, kend, p0, voff, aoff, A, M],
+                      device=device)
+
+
 class SchwarzDevice(Preconditioner):
     """Two-level additive Schwarz (GDSW or GenEO coarse space) applied by Warp kernels on ``device``.
 
@@ -201,7 +245,7 @@ class SchwarzDevice(Preconditioner):
         boxes: tuple[int, int] | None = None,
         patch_precision: str = "float64",
         patch_form: str = "cholesky",
-        factor_on: str = "host",
+        factor_on: str | None = None,
         coarse_dense_max: int = 8192,
         max_bytes: float | None = None,
         **coarse_options,
@@ -211,6 +255,8 @@ class SchwarzDevice(Preconditioner):
             raise InputError(f"patch_precision={patch_precision!r}: must be 'float64' or 'float32'")
         if patch_form not in PATCH_FORMS:
             raise InputError(f"patch_form={patch_form!r}: must be one of {', '.join(map(repr, PATCH_FORMS))}")
+        if factor_on is None:  # the measured-faster side: LAPACK next to the CPU backend, Warp kernels on a GPU
+            factor_on = "device" if wp.get_device(device).is_cuda and patch_form == "cholesky" else "host"
         if factor_on not in ("host", "device"):
             raise InputError(f"factor_on={factor_on!r}: must be 'host' or 'device'")
         if factor_on == "device" and patch_form != "cholesky":
@@ -319,6 +365,9 @@ class SchwarzDevice(Preconditioner):
         self.lanes = 1 if is_cpu else 32
         self.nsplit = 1 if is_cpu else max(1, min(64, (1 << 18) // max(1, self.nc)))
         self.split_chunk = -(-max(1, self.nc) // self.nsplit)
+        # Φ's rows: one thread each while short (GDSW: ≈ 12 entries), a group of lanes when long (GenEO: ≈ 155)
+        per_row = 0.0 if self.phi is None else self.phi.nnz / max(1, self.n)
+        self.phi_lanes = 1 if is_cpu or per_row < 32 else int(min(32, 2 ** np.floor(np.log2(per_row / 8))))
         t_up = time.perf_counter() - t2 - t_cinv - t_dev
         self.setup_seconds = time.perf_counter() - t0
         self.patch_bytes = nbytes
@@ -354,16 +403,12 @@ class SchwarzDevice(Preconditioner):
         wp.launch(K.patch_dense_gather, dim=rows, inputs=[self.idx, self.scale, self.row_patch, self.voff, aoff_d,
                                                           row0, *csr, A], device=dev)
         nq, nmax = p1 - p0, int(sizes.max())
-        for kk in range(nmax):
-            wp.launch(K.chol_scale, dim=(nq, nmax - kk), inputs=[kk, p0, self.voff, aoff_d, A, bad], device=dev)
-            w = max(1, nmax - kk - 1)
-            wp.launch(K.chol_update, dim=(nq, w, w), inputs=[kk, p0, self.voff, aoff_d, A], device=dev)
+        _blocked_cholesky(p0, nq, nmax, self.voff, aoff_d, A, bad, dev)
         b = int(bad.numpy()[0])
         if b:
             raise NetworkCannotBearShear("mechanism", f"patch {b - 1} of K is (numerically) singular (zero-energy "
                                          "modes): a Cholesky pivot² ≤ 1e-14")
-        for i in range(nmax):
-            wp.launch(K.tri_inverse_row, dim=(nq, i + 1), inputs=[i, p0, self.voff, aoff_d, A, M], device=dev)
+        _blocked_lower_inverse(p0, nq, nmax, self.voff, aoff_d, A, M, dev)
         wp.launch(K.pack_factor, dim=(nq, nmax, nmax), inputs=[p0, self.voff, aoff_d, self.moff, M, out], device=dev)
         del A, M
 
@@ -423,18 +468,12 @@ class SchwarzDevice(Preconditioner):
                                                        wp.zeros(n, **i32), voff, one, 0, *_csr_arrays(kc, dev), A],
                   device=dev)
         bad = wp.zeros(1, **i32)
-        for kk in range(n):
-            wp.launch(K.chol_scale, dim=(1, n - kk), inputs=[kk, 0, voff, one, A, bad], device=dev)
-            w = max(1, n - kk - 1)
-            wp.launch(K.chol_update, dim=(1, w, w), inputs=[kk, 0, voff, one, A], device=dev)
+        _blocked_cholesky(0, 1, n, voff, one, A, bad, dev)
         if int(bad.numpy()[0]):
             raise NetworkCannotBearShear("mechanism", "the coarse matrix is (numerically) singular: a Cholesky "
                                          "pivot² ≤ 1e-14")
         M = wp.zeros(n * n, dtype=wp.float64, device=dev)
-        for kk in range(n):
-            wp.launch(K.tri_inverse_scale, dim=kk + 1, inputs=[kk, n, A, M], device=dev)
-            if kk + 1 < n:
-                wp.launch(K.tri_inverse_update, dim=(n - kk - 1, kk + 1), inputs=[kk, n, A, M], device=dev)
+        _blocked_lower_inverse(0, 1, n, voff, one, A, M, dev)
         del A
         C = wp.empty(n * n, dtype=wp.float64, device=dev)
         wp.launch(K.gram_lower, dim=(n, n), inputs=[n, s_d, M, C], device=dev)
@@ -465,8 +504,12 @@ class SchwarzDevice(Preconditioner):
                       inputs=[self.cinv, self.rc, self.nc, self.split_chunk, self.yc], device=dev)
         else:
             self.yc.assign(self.coarse_solve(self.rc.numpy()))
-        wp.launch(K.csr_add_rows, dim=self.n, inputs=[self.phi_ptr, self.phi_col, self.phi_val, self.yc, z],
-                  device=dev)
+        if self.phi_lanes > 1:
+            wp.launch(K.csr_add_rows_lanes, dim=self.n * self.phi_lanes,
+                      inputs=[self.phi_ptr, self.phi_col, self.phi_val, self.yc, self.phi_lanes, z], device=dev)
+        else:
+            wp.launch(K.csr_add_rows, dim=self.n, inputs=[self.phi_ptr, self.phi_col, self.phi_val, self.yc, z],
+                      device=dev)
 
     def with_patch_precision(self, patch_precision: str) -> "SchwarzDevice":
         """A copy sharing everything but the patch inverses, cast to ``patch_precision`` (cheap: no new setup).
