@@ -183,8 +183,14 @@ def _limit_blas_threads() -> None:
     network in 2 workers on 2 vCPUs: 14.5 s with the default threads, 4.2–5.0 s limited; 16 unlimited
     workers on the 16-core H100 host took 340 s at 293k DOF."""
     global _THREAD_LIMIT
-    from threadpoolctl import threadpool_limits
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # a source checkout without the dependency: correct, only slower
+        import warnings
 
+        warnings.warn("threadpoolctl is not installed: GenEO pool workers keep their default BLAS threads "
+                      "(oversubscribed CPUs; pip install threadpoolctl)", RuntimeWarning, stacklevel=2)
+        return
     _THREAD_LIMIT = threadpool_limits(limits=1)
 
 
