@@ -39,10 +39,10 @@ def choose_solver(model: NetworkModel, device: str, precision: str = "float64") 
     every device measured so far, and PCG whenever float32 is asked for (the direct solver is float64 only).
 
     On the CPU a sparse Cholesky/LU wins at every size (1e3-1e6 DOF; Warp's CPU backend runs a kernel on
-    one thread). On one H200 the device-Schwarz PCG *solve* of the paper-scale Voronoi composite (300k DOF)
-    takes 0.29-0.35 s against 7.0 s for SuperLU on that machine's CPU, but its setup (host) takes 72 s, and
-    a sweep update 4.1 s: a fresh direct solve is faster for an isolated point and about as fast in a
-    μ_i/κ_i sweep. Ask for ``solver="pcg"`` (the runner then reuses and updates the preconditioner and
+    one thread). On one H100 (time vs size 1e4-3e5 DOF, BENCHMARKS.md) the device-Schwarz PCG *solve*
+    beats the direct solve at every size (0.30-0.44 s against 4.2 s at 300k DOF) but its setup does not
+    (12.3 s at 300k with the factorisations on the device; a μ_i sweep update 3.6 s): a fresh direct solve
+    is faster for an isolated point and about as fast in a μ_i/κ_i sweep. Ask for ``solver="pcg"`` (the runner then reuses and updates the preconditioner and
     warm-starts each point) where a sweep or a repeated load case amortises the setup.
     """
     if precision != "float64":
