@@ -42,7 +42,10 @@ The same gather and Cholesky kernels also factor the dense coarse matrix on
 the device (one "patch" of n_c rows), whose inverse is then formed without
 long serial loops: :data:`tri_inverse_scale` / :data:`tri_inverse_update`
 (M = L⁻¹ by right-looking forward substitution, one rank-1 update per row)
-and :data:`gram_lower` (C = S MᵀM S = K_c⁻¹, both triangles).
+and :data:`gram_lower` (C = S MᵀM S = K_c⁻¹, both triangles). A sweep step
+updates that inverse in place of a new one (Woodbury, rank r = the changed
+coarse rows): :data:`gather_rows` (the r rows of C the host needs) and
+:data:`low_rank_update` (C − G H).
 
 Coarse level, z += Φ C Φᵀ r, C = (ΦᵀKΦ)⁻¹ dense float64 (symmetric):
 
@@ -369,6 +372,33 @@ def gram_lower(
     acc = s[i] * s[j] * acc
     C[i * n + j] = acc
     C[j * n + i] = acc
+
+
+@wp.kernel
+def gather_rows(C: wp.array(dtype=wp.float64), rows: wp.array(dtype=wp.int32), n: wp.int32,
+                out: wp.array(dtype=wp.float64)):
+    """out[a, :] = C[rows[a], :] (row-major n-column matrices)."""
+    a, j = wp.tid()
+    out[a * n + j] = C[rows[a] * n + j]
+
+
+@wp.kernel
+def low_rank_update(
+    C: wp.array(dtype=wp.float64),
+    G: wp.array(dtype=wp.float64),
+    H: wp.array(dtype=wp.float64),
+    n: wp.int32,
+    r: wp.int32,
+    out: wp.array(dtype=wp.float64),
+):
+    """out = C − G H: out[i, j] = C[i, j] − Σ_a G[i, a] H[a, j] (C, out n × n, G n × r, H r × n, all
+    row-major; j is the fastest launch index: C, H and out are read/written coalesced, G[i, a] is broadcast).
+    The Woodbury update of a dense coarse inverse on the device."""
+    i, j = wp.tid()
+    acc = wp.float64(0.0)
+    for a in range(r):
+        acc += G[i * r + a] * H[a * n + j]
+    out[i * n + j] = C[i * n + j] - acc
 
 
 @wp.kernel

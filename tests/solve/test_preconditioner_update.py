@@ -87,10 +87,12 @@ def test_update_refuses_other_networks_and_kinds(sweep):
         updated_schwarz(build_preconditioner(op0, "jacobi"), k0, k0)
 
 
-def test_device_update_matches_a_fresh_device_build_and_leaves_the_original(sweep):
-    """Re-inverted patches + new coarse inverse = a fresh build on the new K (same Φ only differs)."""
+@pytest.mark.parametrize("factor_on", ["host", "device"])
+def test_device_update_matches_a_fresh_device_build_and_leaves_the_original(sweep, factor_on):
+    """Re-inverted patches + new coarse inverse = a fresh build on the new K (same Φ only differs), with the
+    touched patches re-factored by host LAPACK or by the device kernels (a compact patch set per chunk)."""
     _, op0, k0 = sweep(1e3, 1e11)
-    P0 = build_preconditioner(op0, "schwarz_device", k=k0, **OPTS)
+    P0 = build_preconditioner(op0, "schwarz_device", k=k0, factor_on=factor_on, **OPTS)
     r = op0.asarray(np.random.default_rng(1).standard_normal(op0.n))
     z0 = op0.zeros()
     P0.apply(r, z0)
@@ -103,8 +105,9 @@ def test_device_update_matches_a_fresh_device_build_and_leaves_the_original(swee
     Q.apply(r, zq)
     assert not np.allclose(zq.numpy(), before)  # ... and the copy is not the original
     # patch level only (no coarse): updated = fresh exactly, since the patches do not depend on Φ
-    Qp = updated_schwarz(build_preconditioner(op0, "schwarz_device", k=k0, coarse=None, **OPTS), k0, k1)
-    Fp = build_preconditioner(op1, "schwarz_device", k=k1, coarse=None, **OPTS)
+    Qp = updated_schwarz(build_preconditioner(op0, "schwarz_device", k=k0, coarse=None, factor_on=factor_on,
+                                              **OPTS), k0, k1)
+    Fp = build_preconditioner(op1, "schwarz_device", k=k1, coarse=None, factor_on=factor_on, **OPTS)
     zf = op1.zeros()
     Qp.apply(r, zq)
     Fp.apply(r, zf)
@@ -122,7 +125,7 @@ def test_device_coarse_inverse_low_rank_update(sweep, monkeypatch, factor_on):
     P0 = build_preconditioner(op0, "schwarz_device", k=k0, factor_on=factor_on, **OPTS)
     _, op1, k1 = sweep(1e-3, 1e11)
     Q = updated_schwarz(P0, k0, k1)
-    assert "rank-" in Q.info["update"]
+    assert "rank-" in Q.info["update"] and ("on the device" in Q.info["update"]) == (factor_on == "device")
     rank = int(Q.info["update"].split("rank-")[1].split()[0])
     assert 0 < rank <= upd.LOW_RANK_MAX * P0.nc
     kc = Q.kc.toarray()

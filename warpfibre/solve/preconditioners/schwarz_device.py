@@ -185,6 +185,41 @@ def _csr_arrays(m: sp.spmatrix, device) -> tuple:
 PANEL = 32  # columns per panel of the blocked device Cholesky and L⁻¹
 
 
+def factor_patch_set(device, idx: wp.array, scale: wp.array, row_patch: wp.array, voff_d: wp.array, moff_d: wp.array,
+                     voff: np.ndarray, p0: int, p1: int, csr: tuple, out: wp.array,
+                     names: np.ndarray | None = None) -> None:
+    """Patches p0 … p1−1 of a patch set (rows ``idx`` = global DOFs, ``scale`` = s, ``row_patch``, ``voff``
+    = first rows, on the device, and ``voff`` on the host; ``moff_d`` = where each M_p goes in ``out``):
+    dense scaled A_p gathered from K's device ``csr``, blocked Cholesky, M_p = L_p⁻¹, packed into ``out``
+    (kernels/schwarz.py, "device setup"). A pivot² ≤ 1e-14 → NetworkCannotBearShear("mechanism") naming the
+    patch (``names[p]`` if given: the set may be a subset of the preconditioner's patches)."""
+    K = _kernels()
+    sizes = np.diff(voff[p0 : p1 + 1]).astype(np.int64)
+    n_all = voff.size - 1
+    aoff_local = np.concatenate([[0], np.cumsum(sizes * sizes)])
+    if aoff_local[-1] >= 2**31:
+        raise InputError("schwarz_device: a chunk's dense patch matrices exceed int32 indexing")
+    aoff = np.zeros(n_all, dtype=np.int32)
+    aoff[p0:p1] = aoff_local[:-1]
+    aoff_d = wp.array(aoff, dtype=wp.int32, device=device)
+    A = wp.zeros(int(aoff_local[-1]), dtype=wp.float64, device=device)
+    M = wp.zeros(int(aoff_local[-1]), dtype=wp.float64, device=device)
+    bad = wp.zeros(1, dtype=wp.int32, device=device)
+    row0, rows = int(voff[p0]), int(voff[p1] - voff[p0])
+    wp.launch(K.patch_dense_gather, dim=rows, inputs=[idx, scale, row_patch, voff_d, aoff_d, row0, *csr, A],
+              device=device)
+    nq, nmax = p1 - p0, int(sizes.max())
+    _blocked_cholesky(p0, nq, nmax, voff_d, aoff_d, A, bad, device)
+    b = int(bad.numpy()[0])
+    if b:
+        name = b - 1 if names is None else int(names[b - 1])
+        raise NetworkCannotBearShear("mechanism", f"patch {name} of K is (numerically) singular (zero-energy "
+                                     "modes): a Cholesky pivot² ≤ 1e-14")
+    _blocked_lower_inverse(p0, nq, nmax, voff_d, aoff_d, A, M, device)
+    wp.launch(K.pack_factor, dim=(nq, nmax, nmax), inputs=[p0, voff_d, aoff_d, moff_d, M, out], device=device)
+    del A, M
+
+
 def _blocked_cholesky(p0: int, nq: int, nmax: int, voff: wp.array, aoff: wp.array, A: wp.array, bad: wp.array,
                       device) -> None:
     """In-place Cholesky L Lᵀ = A_p of the dense column-major matrices p0 … p0 + nq − 1 (sizes from ``voff``,
@@ -385,32 +420,9 @@ class SchwarzDevice(Preconditioner):
         }
 
     def _factor_chunk_on_device(self, p0: int, p1: int, n_p: np.ndarray, voff: np.ndarray, csr, out: wp.array) -> None:
-        """Patches p0 … p1−1: dense scaled A_p gathered from K, Cholesky, M_p = L_p⁻¹, packed into ``out``
-        (kernels/schwarz.py, "device setup"); a pivot² ≤ 1e-14 → NetworkCannotBearShear("mechanism")."""
-        K = _kernels()
-        dev = self.device
-        sizes = n_p[p0:p1].astype(np.int64)
-        aoff_local = np.concatenate([[0], np.cumsum(sizes * sizes)])
-        if aoff_local[-1] >= 2**31:
-            raise InputError("schwarz_device: a chunk's dense patch matrices exceed int32 indexing")
-        aoff = np.zeros(n_p.size, dtype=np.int32)
-        aoff[p0:p1] = aoff_local[:-1]
-        aoff_d = wp.array(aoff, dtype=wp.int32, device=dev)
-        A = wp.zeros(int(aoff_local[-1]), dtype=wp.float64, device=dev)
-        M = wp.zeros(int(aoff_local[-1]), dtype=wp.float64, device=dev)
-        bad = wp.zeros(1, dtype=wp.int32, device=dev)
-        row0, rows = int(voff[p0]), int(voff[p1] - voff[p0])
-        wp.launch(K.patch_dense_gather, dim=rows, inputs=[self.idx, self.scale, self.row_patch, self.voff, aoff_d,
-                                                          row0, *csr, A], device=dev)
-        nq, nmax = p1 - p0, int(sizes.max())
-        _blocked_cholesky(p0, nq, nmax, self.voff, aoff_d, A, bad, dev)
-        b = int(bad.numpy()[0])
-        if b:
-            raise NetworkCannotBearShear("mechanism", f"patch {b - 1} of K is (numerically) singular (zero-energy "
-                                         "modes): a Cholesky pivot² ≤ 1e-14")
-        _blocked_lower_inverse(p0, nq, nmax, self.voff, aoff_d, A, M, dev)
-        wp.launch(K.pack_factor, dim=(nq, nmax, nmax), inputs=[p0, self.voff, aoff_d, self.moff, M, out], device=dev)
-        del A, M
+        """Patches p0 … p1−1 of this preconditioner, factored on the device into ``out`` (their chunk)."""
+        factor_patch_set(self.device, self.idx, self.scale, self.row_patch, self.voff, self.moff, voff, p0, p1, csr,
+                         out)
 
     def set_coarse_matrix(self, kc: sp.spmatrix) -> None:
         """Invert K_c = ΦᵀKΦ: dense when n_c ≤ coarse_dense_max (by LAPACK on the host, or by Warp kernels on
@@ -438,6 +450,14 @@ class SchwarzDevice(Preconditioner):
         self.kc = kc
         self._cinv_host = np.ascontiguousarray(cinv, dtype=np.float64)
         self.cinv = wp.array(self._cinv_host.ravel(), dtype=wp.float64, device=self.device)
+        self.coarse_on_device, self.coarse_solve = True, None
+        self.on_device = True
+
+    def set_coarse_inverse_device(self, kc: sp.spmatrix, cinv: wp.array) -> None:
+        """Use ``cinv`` (a device array of n_c² float64, K_c⁻¹ of ``kc``, row-major) as the coarse inverse."""
+        self.kc = kc
+        self.cinv = cinv
+        self._cinv_host = None
         self.coarse_on_device, self.coarse_solve = True, None
         self.on_device = True
 

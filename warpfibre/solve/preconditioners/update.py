@@ -115,7 +115,9 @@ def _updated_device(P: SchwarzDevice, k_old: sp.spmatrix, k_new: sp.spmatrix) ->
     k_new, changed, todo = _touched_patches(P, k_old, k_new)
     Q = copy.copy(P)
     Q.chunks = list(P.chunks)
-    if todo:
+    if todo and P.factor_on == "device":
+        _refactor_on_device(P, Q, k_new, todo)
+    elif todo:
         B, S = patch_blocks(k_new, [P.patches[i] for i in todo], P.patch_form)
         scale = P.scale.numpy().copy()  # on the CPU backend .numpy() is a view of P.scale
         starts = np.array([c[0] for c in P.chunks])
@@ -136,13 +138,109 @@ def _updated_device(P: SchwarzDevice, k_old: sp.spmatrix, k_new: sp.spmatrix) ->
     what = f"{changed.size} changed DOFs; {len(todo)} of {len(P.patches)} patch inverses re-computed"
     if P.phi is not None and changed.size:
         kc_new = updated_coarse_matrix(P, k_old, k_new, changed)
-        low_rank = coarse_inverse_update(P, kc_new) if P.coarse_on_device else None
+        on_device = P.factor_on == "device"
+        low_rank = None
+        if P.coarse_on_device:
+            low_rank = (coarse_inverse_update_device if on_device else coarse_inverse_update)(P, kc_new)
         if low_rank is None:
             Q.set_coarse_matrix(kc_new)
         else:
-            Q.set_coarse_inverse(kc_new, low_rank[0])
-            what += f"; coarse inverse: rank-{low_rank[1]} update"
+            if on_device:
+                Q.set_coarse_inverse_device(kc_new, low_rank[0])
+            else:
+                Q.set_coarse_inverse(kc_new, low_rank[0])
+            what += f"; coarse inverse: rank-{low_rank[1]} update" + (" on the device" if on_device else "")
     return _finish(Q, P, t0, what)
+
+
+def _refactor_on_device(P: SchwarzDevice, Q: SchwarzDevice, k_new: sp.csr_matrix, todo: list[int]) -> None:
+    """Re-factor the patches ``todo`` of Q (a copy of P) on the device from K_new: per chunk that holds one,
+    a clone of the chunk (P keeps its factors) and one batched factorisation of just those patches (a
+    compact patch set: their DOFs, new scales and slots in the chunk)."""
+    import warp as wp
+
+    from .schwarz_device import _csr_arrays, factor_patch_set, patch_scales
+
+    dev = P.device
+    todo = np.asarray(todo, dtype=np.int64)
+    new_s = patch_scales(k_new, [P.patches[i] for i in todo])
+    scale = P.scale.numpy().copy()  # on the CPU backend .numpy() is a view of P.scale
+    for i, s_ in zip(todo, new_s):
+        scale[P._voff_np[i] : P._voff_np[i + 1]] = s_
+    Q.scale = wp.array(scale, dtype=wp.float64, device=dev)
+    csr = _csr_arrays(k_new, dev)
+    starts = np.array([c[0] for c in P.chunks])
+    chunk_of = np.searchsorted(starts, P._voff_np[todo], side="right") - 1
+    i32 = dict(dtype=wp.int32, device=dev)
+    for c in np.unique(chunk_of):
+        sel = np.flatnonzero(chunk_of == c)
+        T = todo[sel]
+        sizes = np.array([P.patches[i].size for i in T])
+        voff = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+        row0, rows, arr = Q.chunks[c]
+        arr = wp.clone(arr)  # copy-on-write: P keeps its factors
+        Q.chunks[c] = (row0, rows, arr)
+        factor_patch_set(dev, wp.array(np.concatenate([P.patches[i] for i in T]).astype(np.int32), **i32),
+                         wp.array(np.concatenate([new_s[q] for q in sel]), dtype=wp.float64, device=dev),
+                         wp.array(np.repeat(np.arange(T.size), sizes).astype(np.int32), **i32),
+                         wp.array(voff.astype(np.int32), **i32), wp.array(P._moff_np[T].astype(np.int32), **i32),
+                         voff, 0, int(T.size), csr, arr, names=T)
+
+
+def _probe_backward_error(P: SchwarzDevice, C: "wp.array", kc: sp.spmatrix, v: np.ndarray) -> float:
+    """max|K_c (C v) − v| / (‖K_c‖_∞ max|C v|) with C v by the apply's own device GEMV kernel."""
+    import warp as wp
+
+    from .schwarz_device import _kernels
+
+    dev = P.device
+    x = wp.array(v, dtype=wp.float64, device=dev)
+    y = wp.zeros(P.nc, dtype=wp.float64, device=dev)
+    wp.launch(_kernels().dense_symv_split, dim=(P.nsplit, P.nc), inputs=[C, x, P.nc, P.split_chunk, y], device=dev)
+    cy = y.numpy()
+    res = sp.csr_matrix(kc) @ cy - v
+    return float(np.abs(res).max() / (abs(kc).sum(axis=1).max() * max(np.abs(cy).max(), 1e-300)))
+
+
+def coarse_inverse_update_device(P: SchwarzDevice, kc_new: sp.spmatrix):
+    """(K_c,new⁻¹ as a new device array, rank) by the Woodbury update of :func:`coarse_inverse_update`, with
+    the n_c² work on the device: only the |S| changed rows of C = K_c⁻¹ come to the host (gather_rows), the
+    host forms the small factor W = sym((I + D C_SS)⁻¹ D) and G = C_{:S} W (n_c × |S|), and the device writes
+    C − G C_{S:} (low_rank_update). None (invert afresh) when too many rows changed, the small system is
+    singular, or the result's backward error on a random probe, max|K_new C v − v| / (‖K_new‖_∞ max|C v|),
+    exceeds max(1e-10, 100 × that of P's own inverse)."""
+    import warp as wp
+
+    from .schwarz_device import _kernels
+
+    d = sp.csr_matrix(kc_new - P.kc)
+    d.eliminate_zeros()
+    rows = np.flatnonzero(np.diff(d.indptr) > 0)
+    if rows.size == 0:
+        return P.cinv, 0
+    if rows.size > LOW_RANK_MAX * P.nc:
+        return None
+    K = _kernels()
+    dev, n, r = P.device, P.nc, int(rows.size)
+    H = wp.empty(r * n, dtype=wp.float64, device=dev)  # C[S, :] = C[:, S]ᵀ (C symmetric)
+    wp.launch(K.gather_rows, dim=(r, n), inputs=[P.cinv, wp.array(rows.astype(np.int32), dtype=wp.int32, device=dev),
+                                                 n, H], device=dev)
+    cs = H.numpy().reshape(r, n).T  # (n_c, |S|)
+    D = d[rows][:, rows].toarray()
+    try:
+        w = np.linalg.solve(np.eye(r) + D @ cs[rows], D)
+    except np.linalg.LinAlgError:
+        return None
+    w = 0.5 * (w + w.T)
+    G = wp.array(np.ascontiguousarray(cs @ w).ravel(), dtype=wp.float64, device=dev)  # (n_c, |S|) row-major
+    C_new = wp.empty(n * n, dtype=wp.float64, device=dev)
+    wp.launch(K.low_rank_update, dim=(n, n), inputs=[P.cinv, G, H, n, r, C_new], device=dev)
+    v = np.random.default_rng(0).standard_normal(n)
+    err_new = _probe_backward_error(P, C_new, kc_new, v)
+    err_old = _probe_backward_error(P, P.cinv, P.kc, v)
+    if not (np.isfinite(err_new) and err_new <= max(1e-10, 100.0 * err_old)):
+        return None
+    return C_new, r
 
 
 LOW_RANK_MAX = 0.25  # a coarse inverse is updated (Woodbury) when at most this fraction of K_c's rows changed
