@@ -187,7 +187,7 @@ def _refactor_on_device(P: SchwarzDevice, Q: SchwarzDevice, k_new: sp.csr_matrix
                          voff, 0, int(T.size), csr, arr, names=T)
 
 
-def _probe_backward_error(P: SchwarzDevice, C: "wp.array", kc: sp.spmatrix, v: np.ndarray) -> float:
+def _probe_backward_error(P: SchwarzDevice, C, kc: sp.spmatrix, v: np.ndarray) -> float:
     """max|K_c (C v) − v| / (‖K_c‖_∞ max|C v|) with C v by the apply's own device GEMV kernel."""
     import warp as wp
 
