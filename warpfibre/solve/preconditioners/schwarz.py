@@ -59,15 +59,19 @@ from .base import HostPreconditioner, base_segment_length, dof_components, dof_n
 
 
 def _factor(a: sp.spmatrix, what: str):
-    """Sparse LU of an SPD block (symmetric mode); singular → mechanism."""
+    """Sparse LU of an SPD block (symmetric mode, diagonally scaled); singular → mechanism."""
     a = sp.csc_matrix(a)
     if a.shape[0] == 0:
         return lambda b: b
     s = inverse_sqrt_diagonal(a.diagonal(), what)
     S = sp.diags(s)
+    return _factor_scaled(sp.csc_matrix(S @ a @ S), s, what)
+
+
+def _factor_scaled(a: sp.csc_matrix, s: np.ndarray, what: str):
+    """solve(b) = K⁻¹b for K = S⁻¹ a S⁻¹, from the sparse LU of the already scaled a = S K S (unit diagonal)."""
     try:
-        lu = spla.splu(sp.csc_matrix(S @ a @ S), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                       options={"SymmetricMode": True})
+        lu = spla.splu(a, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
     except RuntimeError as e:
         raise NetworkCannotBearShear("mechanism", f"{what} is singular ({e})") from None
     if np.abs(lu.U.diagonal()).min() <= 1e-14:
@@ -476,16 +480,25 @@ class Schwarz(HostPreconditioner):
         interior = np.flatnonzero(~dof_iface)
         order = interior[np.argsort(dof_box[interior], kind="stable")]  # interior DOFs grouped by box, ascending
         boxes_i, starts = np.unique(dof_box[order], return_index=True)
-        for bb, I in zip(boxes_i, np.split(order, starts[1:])):
-            rhs = kig_phi[I]
+        bounds = np.append(starts, order.size)
+        # an interior DOF has no segment into another box, so K restricted to all interiors is block diagonal
+        # by box: slice and scale it once, then take each box's diagonal block by contiguous ranges
+        k_ii = k[order][:, order].tocsr()
+        s_ii = inverse_sqrt_diagonal(k_ii.diagonal(), "the box interiors of K")
+        a_ii = sp.csr_matrix(sp.diags(s_ii) @ k_ii @ sp.diags(s_ii))
+        rhs_ii = kig_phi[order].tocsr()
+        for bb, lo, hi in zip(boxes_i, bounds[:-1], bounds[1:]):
+            rhs = rhs_ii[lo:hi]
             cols = np.unique(rhs.indices)
             if cols.size == 0:
                 continue
-            solve = _factor(k[I][:, I], f"box {bb} interior of K")
-            x = -solve(rhs[:, cols].toarray())
+            b = np.zeros((hi - lo, cols.size))
+            b[np.repeat(np.arange(hi - lo), np.diff(rhs.indptr)), np.searchsorted(cols, rhs.indices)] = rhs.data
+            solve = _factor_scaled(sp.csc_matrix(a_ii[lo:hi, lo:hi]), s_ii[lo:hi], f"box {bb} interior of K")
+            x = -solve(b)
             x[np.abs(x) < 1e-300] = 0.0
             ii, jj = np.nonzero(x)
-            ext_r.append(I[ii])
+            ext_r.append(order[lo + ii])
             ext_c.append(cols[jj])
             ext_v.append(x[ii, jj])
         phi = phi_g.tocoo()
