@@ -86,6 +86,20 @@ def _factor_scaled(a: sp.csc_matrix, s: np.ndarray, what: str):
     return solve
 
 
+def _dofs_of_nodes(node: np.ndarray, n_nodes: int):
+    """f(nodes) = the sorted DOF indices of those nodes (``node[d]`` = node of DOF d), by index arithmetic."""
+    by_node = np.argsort(node, kind="stable")
+    start = np.searchsorted(node[by_node], np.arange(n_nodes + 1))
+
+    def dofs_of(nodes: np.ndarray) -> np.ndarray:
+        lo, lens = start[nodes], start[nodes + 1] - start[nodes]
+        first = np.cumsum(lens) - lens  # where each node's DOFs begin in the output
+        pos = np.arange(int(lens.sum())) - np.repeat(first - lo, lens)
+        return np.sort(by_node[pos])
+
+    return dofs_of
+
+
 def _periodic_delta(d: np.ndarray, box: np.ndarray, periodic) -> np.ndarray:
     out = d.copy()
     for ax in range(2):
@@ -328,7 +342,7 @@ class Schwarz(HostPreconditioner):
         self.box_grid = (nbx, nby)
 
         # ---- overlapping patches
-        dofs_of_node = sp.csr_matrix((np.ones(n), (node, np.arange(n))), shape=(n_nodes, n))
+        dofs_of_node = _dofs_of_nodes(node, n_nodes)
         self.patches = []
         self.patch_solves = []
         t_p = time.perf_counter()
@@ -358,7 +372,7 @@ class Schwarz(HostPreconditioner):
             inside &= active[cand]
             if not inside.any():
                 continue
-            pd = np.sort(dofs_of_node[cand[inside]].indices)
+            pd = dofs_of_node(cand[inside])
             self.patches.append(pd)
             if self.factor_patches:
                 self.patch_solves.append(_factor(k[pd][:, pd], f"patch {b} of K"))
@@ -460,7 +474,7 @@ class Schwarz(HostPreconditioner):
         nc = 0
         for key in sorted(groups):
             gn = np.array(sorted(groups[key]))
-            rows = np.sort(dofs_of_node[gn].indices)  # the DOFs of the group's nodes, ascending
+            rows = dofs_of_node(gn)  # the DOFs of the group's nodes, ascending
             if rows.size == 0:
                 continue
             u, rr = self._modes(net.nodes, node[rows], comp[rows], rows, net.box, net.periodic)
