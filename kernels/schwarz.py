@@ -27,25 +27,29 @@ preconditioner indefinite), and M's entries carry cond(K_pp)^½, not cond(K_pp):
 
 Device setup (``factor_on="device"``): per chunk of patches, dense scaled patch
 matrices A_p (column-major, float64, ``aoff[p]``) are gathered from K's CSR,
-Cholesky-factorised in place (right-looking, one launch pair per column k for
-all patches of the chunk at once), M_p = L_p⁻¹ is formed row by row (row-major)
-and packed into the two-triangle layout above:
+Cholesky-factorised in place and inverted, M_p = L_p⁻¹ (row-major), all
+patches of the chunk at once, then packed into the two-triangle layout above.
+Both steps are right-looking in panels of PANEL columns (rows): inside a panel
+one column (row) at a time, then one rank-PANEL update of everything after it,
+so no thread runs a loop longer than the panel and the bulk of the flops is
+in the trailing updates:
 
 * :data:`patch_dense_gather`: A_p[i, j] = s_i K[g_i, g_j] s_j (binary search of
   g_j in the sorted patch DOF list);
-* :data:`chol_scale`, :data:`chol_update`: column k of L and the rank-1 update
-  of the trailing block (a pivot² ≤ 1e-14 sets ``bad``: a mechanism);
-* :data:`tri_inverse_row`: row i of M = L⁻¹ from rows < i;
+* :data:`chol_scale`, :data:`chol_panel`: column k of L and its rank-1 update
+  inside the panel (a pivot² ≤ 1e-14 sets ``bad``: a mechanism);
+  :data:`chol_trailing`: the rank-PANEL update of the trailing block;
+* :data:`tri_inverse_scale`, :data:`tri_inverse_panel`: row k of M = L⁻¹ and
+  its update of the panel's later rows (forward substitution of L M = I, all
+  columns at once); :data:`tri_inverse_trailing`: the rank-PANEL update of
+  all rows after the panel;
 * :data:`pack_factor`: M_p → the packed lower / upper triangles of a chunk.
 
-The same gather and Cholesky kernels also factor the dense coarse matrix on
-the device (one "patch" of n_c rows), whose inverse is then formed without
-long serial loops: :data:`tri_inverse_scale` / :data:`tri_inverse_update`
-(M = L⁻¹ by right-looking forward substitution, one rank-1 update per row)
-and :data:`gram_lower` (C = S MᵀM S = K_c⁻¹, both triangles). A sweep step
-updates that inverse in place of a new one (Woodbury, rank r = the changed
-coarse rows): :data:`gather_rows` (the r rows of C the host needs) and
-:data:`low_rank_update` (C − G H).
+The same kernels factor and invert the dense coarse matrix on the device (one
+"patch" of n_c rows); :data:`gram_lower` then forms C = S MᵀM S = K_c⁻¹ (both
+triangles). A sweep step updates that inverse instead of forming a new one
+(Woodbury, rank r = the changed coarse rows): :data:`gather_rows` (the r rows
+of C the host needs) and :data:`low_rank_update` (C − G H).
 
 Coarse level, z += Φ C Φᵀ r, C = (ΦᵀKΦ)⁻¹ dense float64 (symmetric):
 
