@@ -23,7 +23,9 @@ preconditioner indefinite), and M's entries carry cond(K_pp)^½, not cond(K_pp):
 
 * :data:`patch_lower`: tp[t] = Σ_{j ≤ i} M_p[i, j] rp_j (consecutive rows read
   consecutive addresses of column j);
-* :data:`patch_upper`: z[idx] += s_i Σ_{j ≥ i} M_pᵀ[i, j] tp_j (idem).
+* :data:`patch_upper`: z[idx] += s_i Σ_{j ≥ i} M_pᵀ[i, j] tp_j (idem);
+* :data:`patch_lower_split`, :data:`patch_upper_split`: the same with each
+  row's sum split over ``split`` threads (atomic sums), for large patches.
 
 Device setup (``factor_on="device"``): per chunk of patches, dense scaled patch
 matrices A_p (column-major, float64, ``aoff[p]``) are gathered from K's CSR,
@@ -151,6 +153,69 @@ def patch_upper(
     a = moff[p] + n * (n + 1) / 2 + i * (i + 1) / 2 + i  # address of Mᵀ[i, i]; column j + 1 starts j + 1 later
     acc = wp.float64(0.0)
     for j in range(i, n):
+        acc += wp.float64(M[a]) * tp[o + j]
+        a += j + 1
+    wp.atomic_add(z, idx[t], type(z[0])(s[t] * acc))
+
+
+@wp.kernel
+def patch_lower_split(
+    row0: wp.int32,
+    split: wp.int32,
+    row_patch: wp.array(dtype=wp.int32),
+    voff: wp.array(dtype=wp.int32),
+    moff: wp.array(dtype=wp.int32),
+    M: wp.array(dtype=Any),
+    rp: wp.array(dtype=wp.float64),
+    tp: wp.array(dtype=wp.float64),
+):
+    """:data:`patch_lower` with each row's sum split over ``split`` threads (tp zeroed; atomic sum): more,
+    shorter loops for large patches."""
+    tid = wp.tid()
+    t = row0 + tid / split
+    piece = tid - (tid / split) * split
+    p, o, n, i = patch_row(t, row_patch, voff)
+    length = i + 1
+    chunk = (length + split - 1) / split
+    j0 = piece * chunk
+    j1 = wp.min(j0 + chunk, length)
+    if j0 >= j1:
+        return
+    a = moff[p] + j0 * n - j0 * (j0 - 1) / 2 + i - j0  # address of M[i, j0]
+    acc = wp.float64(0.0)
+    for j in range(j0, j1):
+        acc += wp.float64(M[a]) * rp[o + j]
+        a += n - j - 1
+    wp.atomic_add(tp, t, acc)
+
+
+@wp.kernel
+def patch_upper_split(
+    row0: wp.int32,
+    split: wp.int32,
+    idx: wp.array(dtype=wp.int32),
+    s: wp.array(dtype=wp.float64),
+    row_patch: wp.array(dtype=wp.int32),
+    voff: wp.array(dtype=wp.int32),
+    moff: wp.array(dtype=wp.int32),
+    M: wp.array(dtype=Any),
+    tp: wp.array(dtype=wp.float64),
+    z: wp.array(dtype=Any),
+):
+    """:data:`patch_upper` with each row's sum split over ``split`` threads (atomic sum into z)."""
+    tid = wp.tid()
+    t = row0 + tid / split
+    piece = tid - (tid / split) * split
+    p, o, n, i = patch_row(t, row_patch, voff)
+    length = n - i
+    chunk = (length + split - 1) / split
+    j0 = i + piece * chunk
+    j1 = wp.min(j0 + chunk, n)
+    if j0 >= j1:
+        return
+    a = moff[p] + n * (n + 1) / 2 + j0 * (j0 + 1) / 2 + i  # address of Mᵀ[i, j0]
+    acc = wp.float64(0.0)
+    for j in range(j0, j1):
         acc += wp.float64(M[a]) * tp[o + j]
         a += j + 1
     wp.atomic_add(z, idx[t], type(z[0])(s[t] * acc))
@@ -496,8 +561,12 @@ def _register_overloads() -> None:
                                       "B": wp.array(dtype=TB), "rp": d1, "z": a1})
             wp.overload(patch_upper, {"row0": wp.int32, "idx": i1, "s": d1, "row_patch": i1, "voff": i1, "moff": i1,
                                       "M": wp.array(dtype=TB), "tp": d1, "z": a1})
+            wp.overload(patch_upper_split, {"row0": wp.int32, "split": wp.int32, "idx": i1, "s": d1, "row_patch": i1,
+                                            "voff": i1, "moff": i1, "M": wp.array(dtype=TB), "tp": d1, "z": a1})
         wp.overload(patch_lower, {"row0": wp.int32, "row_patch": i1, "voff": i1, "moff": i1, "M": a1, "rp": d1,
                                   "tp": d1})
+        wp.overload(patch_lower_split, {"row0": wp.int32, "split": wp.int32, "row_patch": i1, "voff": i1, "moff": i1,
+                                        "M": a1, "rp": d1, "tp": d1})
         wp.overload(pack_factor, {"p0": wp.int32, "voff": i1, "aoff": i1, "moff": i1, "M": d1, "out": a1})
 
 

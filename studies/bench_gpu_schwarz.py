@@ -281,6 +281,21 @@ def run_case(name, args, results, write):
             write()
             if row.get("error") is None and prec == "float32":
                 del Q
+        for q in args.row_splits:  # the factor apply with each patch row's sums split over q threads
+            if q == 1 or P.patch_form != "cholesky":
+                continue
+            lab = f"{label}-float64-split{q}"
+            try:
+                row = run_variant(lab, P.with_row_split(q), op, k, f, pi_d, h_d, dev, sync, args.rtol, args.n_apply,
+                                  maxiter)
+                if row.get("apply_bytes"):
+                    row["apply_floor_seconds"] = row["apply_bytes"] / (rec["copy_bandwidth_GBps"] * 1e9)
+            except Exception as e:
+                row = {"variant": lab, "error": f"{type(e).__name__}: {str(e)[:300]}"}
+            rec["variants"].append(row)
+            log(f"[{name}] {lab}: " + json.dumps({k_: v for k_, v in row.items() if k_ not in ("info", "traceback")},
+                                                   default=str))
+            write()
         if args.sweep_update and label == variants[0][0]:
             rec["variants"].append(sweep_update(label, P, model, k, op, args, dev, sync, maxiter))
             write()
@@ -344,6 +359,8 @@ def main() -> None:
     ap.add_argument("--host", action=argparse.BooleanOptionalAction, default=True,
                     help="also time the host-applied 'schwarz' (default boxes) for comparison")
     ap.add_argument("--small", action="store_true", help="small networks (a quick check of the script, CPU ok)")
+    ap.add_argument("--row-splits", type=int, nargs="+", default=[1],
+                    help="also time the float64 apply with each patch row split over these many threads")
     ap.add_argument("--sweep-update", action=argparse.BooleanOptionalAction, default=True,
                     help="after the first variant: update it for the next μ_i of a sweep and solve (setup amortised)")
     args = ap.parse_args()

@@ -88,6 +88,10 @@ def test_apply_matches_host(refs, pre, name, form):
     finally:
         Pd.phi_lanes = lanes
     assert np.linalg.norm(z8.numpy() - zd) <= 1e-14 * np.linalg.norm(zd)
+    if form == "cholesky":  # each patch row's sums split over 3 threads (atomics): the same z
+        z3 = op.zeros()
+        Pd.with_row_split(3).apply(op.asarray(r), z3)
+        assert np.linalg.norm(z3.numpy() - zd) <= 1e-14 * np.linalg.norm(zd)
     zh = Ph.solve(r)
     assert np.linalg.norm(zd - zh) <= 1e-9 * np.linalg.norm(zh)
     assert abs(r @ (zd - zh)) <= 1e-10 * (r @ zh)  # the M-inner products agree

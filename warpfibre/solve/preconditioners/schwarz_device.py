@@ -400,6 +400,7 @@ class SchwarzDevice(Preconditioner):
         self.lanes = 1 if is_cpu else 32
         self.nsplit = 1 if is_cpu else max(1, min(64, (1 << 18) // max(1, self.nc)))
         self.split_chunk = -(-max(1, self.nc) // self.nsplit)
+        self.row_split = 1  # threads per patch row in the factor apply (>1: split sums, for large patches)
         # Φ's rows: one thread each while short (GDSW: ≈ 12 entries), a group of lanes when long (GenEO: ≈ 155)
         per_row = 0.0 if self.phi is None else self.phi.nnz / max(1, self.n)
         self.phi_lanes = 1 if is_cpu or per_row < 32 else int(min(32, 2 ** np.floor(np.log2(per_row / 8))))
@@ -508,6 +509,13 @@ class SchwarzDevice(Preconditioner):
             if self.patch_form == "inverse":
                 wp.launch(K.patch_apply, dim=rows, inputs=[row0, self.idx, self.scale, self.row_patch, self.voff,
                                                            self.moff, B, self.rp, z], device=dev)
+            elif self.row_split > 1:
+                q = self.row_split
+                self.tp[row0 : row0 + rows].zero_()
+                wp.launch(K.patch_lower_split, dim=rows * q, inputs=[row0, q, self.row_patch, self.voff, self.moff, B,
+                                                                     self.rp, self.tp], device=dev)
+                wp.launch(K.patch_upper_split, dim=rows * q, inputs=[row0, q, self.idx, self.scale, self.row_patch,
+                                                                     self.voff, self.moff, B, self.tp, z], device=dev)
             else:
                 wp.launch(K.patch_lower, dim=rows, inputs=[row0, self.row_patch, self.voff, self.moff, B, self.rp,
                                                            self.tp], device=dev)
@@ -530,6 +538,17 @@ class SchwarzDevice(Preconditioner):
         else:
             wp.launch(K.csr_add_rows, dim=self.n, inputs=[self.phi_ptr, self.phi_col, self.phi_val, self.yc, z],
                       device=dev)
+
+    def with_row_split(self, split: int) -> "SchwarzDevice":
+        """A copy (sharing every array) whose factor apply splits each patch row's sum over ``split`` threads."""
+        import copy
+
+        if isinstance(split, bool) or not isinstance(split, (int, np.integer)) or split < 1:
+            raise InputError(f"split={split!r}: must be a positive integer (threads per patch row)")
+        out = copy.copy(self)
+        out.row_split = int(split)
+        out.applications, out.apply_seconds = 0, 0.0
+        return out
 
     def with_patch_precision(self, patch_precision: str) -> "SchwarzDevice":
         """A copy sharing everything but the patch inverses, cast to ``patch_precision`` (cheap: no new setup).
