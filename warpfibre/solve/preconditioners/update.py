@@ -213,9 +213,7 @@ def coarse_inverse_update_device(P: SchwarzDevice, kc_new: sp.spmatrix):
 
     from .schwarz_device import _kernels
 
-    d = sp.csr_matrix(kc_new - P.kc)
-    d.eliminate_zeros()
-    rows = np.flatnonzero(np.diff(d.indptr) > 0)
+    d, rows = _coarse_change(P, kc_new)
     if rows.size == 0:
         return P.cinv, 0
     if rows.size > LOW_RANK_MAX * P.nc:
@@ -226,12 +224,9 @@ def coarse_inverse_update_device(P: SchwarzDevice, kc_new: sp.spmatrix):
     wp.launch(K.gather_rows, dim=(r, n), inputs=[P.cinv, wp.array(rows.astype(np.int32), dtype=wp.int32, device=dev),
                                                  n, H], device=dev)
     cs = H.numpy().reshape(r, n).T  # (n_c, |S|)
-    D = d[rows][:, rows].toarray()
-    try:
-        w = np.linalg.solve(np.eye(r) + D @ cs[rows], D)
-    except np.linalg.LinAlgError:
+    w = _woodbury_factor(d, rows, cs[rows])
+    if w is None:
         return None
-    w = 0.5 * (w + w.T)
     G = wp.array(np.ascontiguousarray(cs @ w).ravel(), dtype=wp.float64, device=dev)  # (n_c, |S|) row-major
     C_new = wp.empty(n * n, dtype=wp.float64, device=dev)
     wp.launch(K.low_rank_update, dim=(n, n), inputs=[P.cinv, G, H, n, r, C_new], device=dev)
@@ -244,6 +239,24 @@ def coarse_inverse_update_device(P: SchwarzDevice, kc_new: sp.spmatrix):
 
 
 LOW_RANK_MAX = 0.25  # a coarse inverse is updated (Woodbury) when at most this fraction of K_c's rows changed
+
+
+def _coarse_change(P: SchwarzDevice, kc_new: sp.spmatrix) -> tuple[sp.csr_matrix, np.ndarray]:
+    """(ΔK_c = K_c,new − K_c without explicit zeros, the rows S where it is nonzero)."""
+    d = sp.csr_matrix(kc_new - P.kc)
+    d.eliminate_zeros()
+    return d, np.flatnonzero(np.diff(d.indptr) > 0)
+
+
+def _woodbury_factor(d: sp.csr_matrix, rows: np.ndarray, c_ss: np.ndarray) -> np.ndarray | None:
+    """W = (I + D C_SS)⁻¹ D with D = ΔK_c[S, S], symmetrised (it is symmetric in exact arithmetic, and a
+    symmetric W makes C − C_{:S} W C_{S:} symmetric to GEMM rounding); None if the small system is singular."""
+    D = d[rows][:, rows].toarray()
+    try:
+        w = np.linalg.solve(np.eye(rows.size) + D @ c_ss, D)
+    except np.linalg.LinAlgError:
+        return None
+    return 0.5 * (w + w.T)
 
 
 def coarse_inverse_update(P: SchwarzDevice, kc_new: sp.spmatrix) -> tuple[np.ndarray, int] | None:
@@ -261,21 +274,16 @@ def coarse_inverse_update(P: SchwarzDevice, kc_new: sp.spmatrix) -> tuple[np.nda
     Only (n_c, |S|) temporaries are formed besides the result (an n_c²
     symmetrisation or identity would cost as much as the update at n_c ≈ 10⁴).
     """
-    d = sp.csr_matrix(kc_new - P.kc)
-    d.eliminate_zeros()
-    rows = np.flatnonzero(np.diff(d.indptr) > 0)
+    d, rows = _coarse_change(P, kc_new)
     if rows.size == 0:
         return P.cinv_host, 0
     if rows.size > LOW_RANK_MAX * P.nc:
         return None
     C = P.cinv_host
-    D = d[rows][:, rows].toarray()
     cs = C[:, rows]  # (n_c, |S|)
-    try:
-        w = np.linalg.solve(np.eye(rows.size) + D @ cs[rows], D)  # (I + D C_SS)⁻¹ D, symmetric in exact arithmetic
-    except np.linalg.LinAlgError:
+    w = _woodbury_factor(d, rows, cs[rows])
+    if w is None:
         return None
-    w = 0.5 * (w + w.T)  # symmetrise the small factor: C − C_{:S} W C_{S:} is then symmetric to GEMM rounding
     c_new = C - cs @ (w @ cs.T)  # no n_c × n_c temporaries beyond the result
     kcs = sp.csr_matrix(kc_new)[rows]
     resid = kcs @ c_new
