@@ -269,6 +269,22 @@ def test_factors_computed_on_the_device(refs, pre):
         build_preconditioner(op, "schwarz_device", k=k, factor_on="gpu")
 
 
+def test_device_coarse_inverse_detects_a_singular_coarse_matrix(refs, pre):
+    """The device Cholesky of K_c reports a (numerically) singular coarse matrix as a mechanism, as LAPACK's
+    does, instead of returning a garbage inverse."""
+    import scipy.sparse as sp
+
+    from warpfibre.errors import NetworkCannotBearShear
+
+    P = pre("voronoi_lb1e-3")
+    kc = sp.lil_matrix(P.kc)
+    kc[1, :] = kc[0, :]  # two equal rows and columns: K_c singular, still symmetric
+    kc[:, 1] = kc[:, 0]
+    kc[1, 1] = kc[0, 0]
+    with pytest.raises(NetworkCannotBearShear, match="coarse matrix"):
+        P._coarse_inverse_on_device(sp.csr_matrix(kc))
+
+
 @pytest.mark.parametrize("factor_on", ["host", "device"])
 def test_patch_factorisation_detects_a_zero_energy_mode(refs, factor_on):
     """A K with an exactly singular 2-DOF block (a zero-energy mode inside a patch): the host LAPACK and the
