@@ -49,6 +49,9 @@ ALL_VARIANTS = {
     # patch factors and coarse inverse by Warp kernels on the device (the default on CUDA since session 4),
     # or by host LAPACK (the default before)
     "box300-ov3-devfactor": {"target_dofs": 300, "overlap": 3.0, "coarse_dense_max": 24000, "factor_on": "device"},
+    # the coarse level as a float32 packed inverse Cholesky factor (0.55 instead of 1.1 GB per apply at 300k)
+    "box300-ov3-devfactor-c32": {"target_dofs": 300, "overlap": 3.0, "coarse_dense_max": 24000, "factor_on": "device",
+                                 "coarse_precision": "float32"},
     "box300-ov3-hostfactor": {"target_dofs": 300, "overlap": 3.0, "coarse_dense_max": 24000, "factor_on": "host"},
     # GenEO coarse space (host eigensolves at setup): the Mikado fix; coarse ≈ 6 % of the DOFs, kept dense on the device
     "geneo-box1300-ov4.5": {"target_dofs": 1300, "overlap": 4.5, "coarse": "geneo", "coarse_dense_max": 24000},
@@ -146,7 +149,7 @@ def run_variant(label, P, op, k, f, pi_d, h_d, dev, sync, rtol, n_apply, maxiter
         # bytes one apply must stream: inverses + index/scale/row maps + Φ, Φᵀ (val+col) + coarse inverse + vectors
         rows = P.rows
         phib = 2 * P.phi.nnz * 12
-        cb = 8 * P.nc * P.nc if P.coarse_on_device else 0
+        cb = P.coarse_bytes
         rec["apply_bytes"] = int(rec["patch_bytes"] + rows * (4 + 8 + 4 + 8 + 8 + 8) + phib + cb + 3 * op.n * 8)
     graph = wp.get_device(dev).is_cuda and P.on_device
     rec["graph"] = graph

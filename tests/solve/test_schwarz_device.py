@@ -269,6 +269,33 @@ def test_factors_computed_on_the_device(refs, pre):
         build_preconditioner(op, "schwarz_device", k=k, factor_on="gpu")
 
 
+@pytest.mark.parametrize("factor_on", ["host", "device"])
+def test_float32_coarse_factor(refs, factor_on):
+    """coarse_precision="float32": the coarse level as a packed float32 inverse Cholesky factor (half the bytes
+    of the float64 dense inverse) applies the same operator to float32 rounding, stays positive definite, and
+    PCG with it passes the hard-case referee in about the same iterations."""
+    name = "incl_mu1e6_k1e13"
+    model, op, k, f, w_ref, pi_ref = refs(name)
+    small = dict(target_dofs=80, overlap=2.0, factor_on=factor_on)
+    P64 = build_preconditioner(op, "schwarz_device", k=k, **small)
+    P32 = build_preconditioner(op, "schwarz_device", k=k, coarse_precision="float32", **small)
+    assert P32.coarse_form == "cholesky" and P32.coarse_bytes == 4 * P32.nc * (P32.nc + 1)
+    assert "float32 inverse Cholesky" in P32.info["coarse"]
+    r = _rand(model.n_dof, 4)
+    z64, z32 = op.zeros(), op.zeros()
+    P64.apply(op.asarray(r), z64)
+    P32.apply(op.asarray(r), z32)
+    z64, z32 = z64.numpy(), z32.numpy()
+    assert np.linalg.norm(z32 - z64) <= 1e-6 * np.linalg.norm(z64)  # measured 6e-9
+    assert r @ z32 > 0
+    w, info = solve_pcg(op, GAMMA, rtol=1e-10, precond=P32)
+    assert potential(k, f, w) <= pi_ref + 1e-10 * abs(pi_ref)
+    _, info64 = solve_pcg(op, GAMMA, rtol=1e-10, precond=P64)
+    assert info["iterations"] <= info64["iterations"] + 5
+    with pytest.raises(InputError, match="coarse_precision='float16'"):
+        build_preconditioner(op, "schwarz_device", k=k, coarse_precision="float16", **small)
+
+
 def test_device_coarse_inverse_detects_a_singular_coarse_matrix(refs, pre):
     """The device Cholesky of K_c reports a (numerically) singular coarse matrix as a mechanism, as LAPACK's
     does, instead of returning a garbage inverse."""

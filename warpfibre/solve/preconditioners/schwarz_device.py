@@ -282,12 +282,16 @@ class SchwarzDevice(Preconditioner):
         patch_form: str = "cholesky",
         factor_on: str | None = None,
         coarse_dense_max: int = 8192,
+        coarse_precision: str = "float64",
         max_bytes: float | None = None,
         **coarse_options,
     ):
         super().__init__(k.shape[0])
         if patch_precision not in ("float64", "float32"):
             raise InputError(f"patch_precision={patch_precision!r}: must be 'float64' or 'float32'")
+        if coarse_precision not in ("float64", "float32"):
+            raise InputError(f"coarse_precision={coarse_precision!r}: must be 'float64' or 'float32'")
+        self.coarse_precision = coarse_precision
         if patch_form not in PATCH_FORMS:
             raise InputError(f"patch_form={patch_form!r}: must be one of {', '.join(map(repr, PATCH_FORMS))}")
         if factor_on is None:  # the measured-faster side: LAPACK next to the CPU backend, Warp kernels on a GPU
@@ -383,6 +387,8 @@ class SchwarzDevice(Preconditioner):
         self.kc = geo.kc
         self.coarse_shift = geo.coarse_shift
         self.coarse_dense_max = int(coarse_dense_max)
+        self.coarse_form = "dense"  # or "cholesky": packed float32 inverse factor (coarse_precision="float32")
+        self.coarse_bytes = 0
         self.nc = 0 if self.phi is None else int(self.phi.shape[1])
         self.coarse_on_device = True
         self.coarse_solve = None
@@ -415,7 +421,9 @@ class SchwarzDevice(Preconditioner):
             "patch DOFs": f"{n_p.size} patches, mean {n_p.mean():.0f}, max {n_p.max()} (overlap {overlap} l_c)",
             "patch inverses": f"{patch_form} form, {patch_precision}, {nbytes / 1e6:.1f} MB in {len(self.chunks)} chunk(s)",
             "coarse": f"{coarse}: {self.nc} vectors ({100 * self.nc / self.n:.1f}% of DOFs), "
-            + ("dense inverse on device" if self.coarse_on_device else "host sparse LU (n_c-vectors over the bus)")
+            + ({"dense": "dense float64 inverse on device",
+                 "cholesky": "float32 inverse Cholesky factor on device"}[self.coarse_form] if self.coarse_on_device
+               else "host sparse LU (n_c-vectors over the bus)")
             + (f", Φ nnz {self.phi.nnz}" if self.phi is not None else ""),
             "setup s": ", ".join(f"{a} {b:.3g}" for a, b in self.setup_times.items()),
         }
@@ -427,9 +435,13 @@ class SchwarzDevice(Preconditioner):
 
     def set_coarse_matrix(self, kc: sp.spmatrix) -> None:
         """Invert K_c = ΦᵀKΦ: dense when n_c ≤ coarse_dense_max (by LAPACK on the host, or by Warp kernels on
-        the device with ``factor_on="device"``), else a host sparse LU."""
+        the device with ``factor_on="device"``; with ``coarse_precision="float32"`` as the packed inverse
+        Cholesky factor in float32), else a host sparse LU."""
         self.kc = kc
-        if self.nc <= self.coarse_dense_max and self.factor_on == "device":
+        self.coarse_form = "dense"
+        if self.nc <= self.coarse_dense_max and self.coarse_precision == "float32":
+            self._set_coarse_factor(sp.csr_matrix(kc))
+        elif self.nc <= self.coarse_dense_max and self.factor_on == "device":
             self.cinv = self._coarse_inverse_on_device(sp.csr_matrix(kc))
             self._cinv_host = None  # downloaded when a low-rank update asks for it
             self.coarse_on_device, self.coarse_solve = True, None
@@ -444,6 +456,38 @@ class SchwarzDevice(Preconditioner):
             self.coarse_on_device = False
             self.coarse_solve = _factor(kc, "coarse matrix")
         self.on_device = self.coarse_on_device
+        self.coarse_bytes = (4 * self.nc * (self.nc + 1) if self.coarse_form == "cholesky"
+                             else 8 * self.nc * self.nc if self.coarse_on_device else 0)
+
+    def _set_coarse_factor(self, kc: sp.csr_matrix) -> None:
+        """K_c⁻¹ = S_c M_cᵀ M_c S_c stored as M_c = L_c⁻¹'s two packed triangles in float32 (the patch layout,
+        applied by the patch kernels as one more patch): half the bytes of the float64 dense inverse, and
+        positive semi-definite whatever the rounding (a float32 dense inverse would not be)."""
+        dev = self.device
+        n = self.nc
+        i32 = dict(dtype=wp.int32, device=dev)
+        self.c_voff = wp.array(np.array([0, n], dtype=np.int32), **i32)
+        self.c_moff = wp.zeros(1, **i32)
+        self.c_row = wp.zeros(n, **i32)
+        self.c_idx = wp.array(np.arange(n, dtype=np.int32), **i32)
+        if self.factor_on == "device":
+            M, s = self._coarse_inverse_on_device(kc, factor_only=True)
+            packed = wp.zeros(n * (n + 1), dtype=wp.float32, device=dev)
+            wp.launch(_kernels().pack_factor, dim=(1, n, n), inputs=[0, self.c_voff, self.c_moff, self.c_moff, M,
+                                                                     packed], device=dev)
+            del M
+        else:
+            blocks, S = patch_blocks(kc, [np.arange(n)], "cholesky")
+            packed = wp.array(blocks[0].astype(np.float32), dtype=wp.float32, device=dev)
+            s = S[0]
+        self.c_factor = packed
+        self.c_scale = wp.array(s, dtype=wp.float64, device=dev)
+        self.c_rp = wp.zeros(n, dtype=wp.float64, device=dev)
+        self.c_tp = wp.zeros(n, dtype=wp.float64, device=dev)
+        self.c_split = 1 if wp.get_device(dev).is_cpu else max(1, min(64, (1 << 18) // max(1, n)))
+        self.cinv, self._cinv_host = None, None
+        self.coarse_form = "cholesky"
+        self.coarse_on_device, self.coarse_solve = True, None
 
     def set_coarse_inverse(self, kc: sp.spmatrix, cinv: np.ndarray) -> None:
         """Use the dense (n_c, n_c) float64 ``cinv`` = K_c⁻¹ of ``kc`` on the device (a host copy is kept for
@@ -452,6 +496,7 @@ class SchwarzDevice(Preconditioner):
         self._cinv_host = np.ascontiguousarray(cinv, dtype=np.float64)
         self.cinv = wp.array(self._cinv_host.ravel(), dtype=wp.float64, device=self.device)
         self.coarse_on_device, self.coarse_solve = True, None
+        self.coarse_form, self.coarse_bytes = "dense", 8 * self.nc * self.nc
         self.on_device = True
 
     def set_coarse_inverse_device(self, kc: sp.spmatrix, cinv: wp.array) -> None:
@@ -460,6 +505,7 @@ class SchwarzDevice(Preconditioner):
         self.cinv = cinv
         self._cinv_host = None
         self.coarse_on_device, self.coarse_solve = True, None
+        self.coarse_form, self.coarse_bytes = "dense", 8 * self.nc * self.nc
         self.on_device = True
 
     @property
@@ -469,7 +515,7 @@ class SchwarzDevice(Preconditioner):
             self._cinv_host = self.cinv.numpy().reshape(self.nc, self.nc)
         return self._cinv_host
 
-    def _coarse_inverse_on_device(self, kc: sp.csr_matrix) -> wp.array:
+    def _coarse_inverse_on_device(self, kc: sp.csr_matrix, factor_only: bool = False):
         """K_c⁻¹ (n_c² float64, symmetric) formed by Warp kernels: the scaled K_c gathered densely from its CSR,
         right-looking Cholesky L Lᵀ = S K_c S, M = L⁻¹, C = S MᵀM S (kernels/schwarz.py, "device setup").
         A pivot² ≤ 1e-14 (the host criterion) → NetworkCannotBearShear("mechanism")."""
@@ -496,6 +542,8 @@ class SchwarzDevice(Preconditioner):
         M = wp.zeros(n * n, dtype=wp.float64, device=dev)
         _blocked_lower_inverse(0, 1, n, voff, one, A, M, dev)
         del A
+        if factor_only:  # (M = L⁻¹ row-major, s): K_c⁻¹ = S MᵀM S
+            return M, s
         C = wp.empty(n * n, dtype=wp.float64, device=dev)
         wp.launch(K.gram_lower, dim=(n, n), inputs=[n, s_d, M, C], device=dev)
         return C
@@ -526,7 +574,17 @@ class SchwarzDevice(Preconditioner):
         self.rc.zero_()
         wp.launch(K.csr_rows_lanes, dim=self.nc * self.lanes,
                   inputs=[self.phit_ptr, self.phit_col, self.phit_val, r, self.lanes, self.rc], device=dev)
-        if self.coarse_on_device:
+        if self.coarse_form == "cholesky":  # yc = S Mᵀ M S rc, the coarse level as one more (float32) patch
+            q = self.c_split
+            wp.launch(K.patch_gather, dim=self.nc, inputs=[self.c_idx, self.c_scale, self.rc, self.c_rp], device=dev)
+            self.c_tp.zero_()
+            wp.launch(K.patch_lower_split, dim=self.nc * q, inputs=[0, q, self.c_row, self.c_voff, self.c_moff,
+                                                                    self.c_factor, self.c_rp, self.c_tp], device=dev)
+            self.yc.zero_()
+            wp.launch(K.patch_upper_split, dim=self.nc * q,
+                      inputs=[0, q, self.c_idx, self.c_scale, self.c_row, self.c_voff, self.c_moff, self.c_factor,
+                              self.c_tp, self.yc], device=dev)
+        elif self.coarse_on_device:
             self.yc.zero_()
             wp.launch(K.dense_symv_split, dim=(self.nsplit, self.nc),
                       inputs=[self.cinv, self.rc, self.nc, self.split_chunk, self.yc], device=dev)

@@ -140,7 +140,7 @@ def _updated_device(P: SchwarzDevice, k_old: sp.spmatrix, k_new: sp.spmatrix) ->
         kc_new = updated_coarse_matrix(P, k_old, k_new, changed)
         on_device = P.factor_on == "device"
         low_rank = None
-        if P.coarse_on_device:
+        if P.coarse_on_device and P.coarse_form == "dense":  # a float32 factor form is re-formed afresh
             low_rank = (coarse_inverse_update_device if on_device else coarse_inverse_update)(P, kc_new)
         if low_rank is None:
             Q.set_coarse_matrix(kc_new)
