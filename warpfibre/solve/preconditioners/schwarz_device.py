@@ -22,7 +22,9 @@ reused); what changes is how the local problems are solved:
   kernels with ``factor_on="device"``) and applied as a device GEMV when
   n_c ≤ ``coarse_dense_max``; beyond that K_c keeps its host sparse
   LU and only the n_c-vectors Φᵀr / K_c⁻¹Φᵀr cross the bus (``on_device``
-  is then False).
+  is then False). ``coarse_precision="float32"`` stores K_c⁻¹ as a packed
+  float32 inverse Cholesky factor instead (the patch layout: half the bytes,
+  positive definite whatever its rounding).
 
 apply(r, z): z = Σ_p R_pᵀ S_p M_pᵀ M_p S_p R_p r + Φ K_c⁻¹ Φᵀ r — six or seven
 Warp launches per chunk set (kernels/schwarz.py), float64 accumulation, the
