@@ -126,11 +126,13 @@ def test_host_coarse_fallback_and_float32_storage(refs, pre):
     assert np.linalg.norm(outs[2] - outs[0]) <= 1e-5 * np.linalg.norm(outs[0])
 
 
+@pytest.mark.parametrize("factor_on", ["host", "device"])
 @pytest.mark.parametrize("name", CASES)
-def test_pcg_hard_cases(refs, pre, name):
-    """The hard-case referee of test_hard_cases.py, with the device preconditioner."""
+def test_pcg_hard_cases(refs, pre, name, factor_on):
+    """The hard-case referee of test_hard_cases.py, with the device preconditioner — its factors from host
+    LAPACK (the CPU default) or from the blocked Warp kernels (the CUDA default, run here on the CPU)."""
     model, op, k, f, w_ref, pi_ref = refs(name)
-    P = pre(name)
+    P = pre(name, factor_on=factor_on)
     try:
         w, info = solve_pcg(op, GAMMA, rtol=1e-13, precond=P)
     except ConvergenceError as e:
