@@ -45,13 +45,16 @@ in the trailing updates:
   its update of the panel's later rows (forward substitution of L M = I, all
   columns at once); :data:`tri_inverse_trailing`: the rank-PANEL update of
   all rows after the panel;
-* :data:`pack_factor`: M_p → the packed lower / upper triangles of a chunk.
+* :data:`pack_factor`: M_p → the packed lower / upper triangles of a chunk;
+* :data:`multi_lower`, :data:`multi_upper`: X_p = −(K_pp)⁻¹ B_p for a block of
+  right-hand sides per patch — with the box interiors as the patches, the
+  GDSW harmonic extension X_I = −K_II⁻¹ K_IΓ Φ_Γ.
 
 The same kernels factor and invert the dense coarse matrix on the device (one
 "patch" of n_c rows); :data:`gram_lower` then forms C = S MᵀM S = K_c⁻¹ (both
 triangles). A sweep step updates that inverse instead of forming a new one
 (Woodbury, rank r = the changed coarse rows): :data:`gather_rows` (the r rows
-of C the host needs) and :data:`low_rank_update` (C − G H).
+of C the host needs) and :data:`low_rank_update` (C − Lᵀ R).
 
 Coarse level, z += Φ C Φᵀ r, C = (ΦᵀKΦ)⁻¹ dense float64 (symmetric):
 
@@ -219,6 +222,63 @@ def patch_upper_split(
         acc += wp.float64(M[a]) * tp[o + j]
         a += j + 1
     wp.atomic_add(z, idx[t], type(z[0])(s[t] * acc))
+
+
+@wp.kernel
+def multi_lower(
+    row0: wp.int32,
+    row_patch: wp.array(dtype=wp.int32),
+    voff: wp.array(dtype=wp.int32),
+    moff: wp.array(dtype=wp.int32),
+    M: wp.array(dtype=wp.float64),
+    s: wp.array(dtype=wp.float64),
+    boff: wp.array(dtype=wp.int32),
+    bcols: wp.array(dtype=wp.int32),
+    B: wp.array(dtype=wp.float64),
+    T: wp.array(dtype=wp.float64),
+):
+    """T_p = M_p S_p B_p for a block of right-hand sides per patch (B_p: n_p × bcols[p], column-major at
+    boff[p]); thread (column c, row t): the row is the fastest index, so M_p is read coalesced."""
+    c, tt = wp.tid()
+    t = row0 + tt
+    p, o, n, i = patch_row(t, row_patch, voff)
+    if c >= bcols[p]:
+        return
+    col = boff[p] + c * n
+    a = moff[p] + i
+    acc = wp.float64(0.0)
+    for j in range(i + 1):
+        acc += M[a] * s[o + j] * B[col + j]
+        a += n - j - 1
+    T[col + i] = acc
+
+
+@wp.kernel
+def multi_upper(
+    row0: wp.int32,
+    row_patch: wp.array(dtype=wp.int32),
+    voff: wp.array(dtype=wp.int32),
+    moff: wp.array(dtype=wp.int32),
+    M: wp.array(dtype=wp.float64),
+    s: wp.array(dtype=wp.float64),
+    boff: wp.array(dtype=wp.int32),
+    bcols: wp.array(dtype=wp.int32),
+    T: wp.array(dtype=wp.float64),
+    X: wp.array(dtype=wp.float64),
+):
+    """X_p = −S_p M_pᵀ T_p (after :data:`multi_lower`: X_p = −(K_pp)⁻¹ B_p), same layout and threads."""
+    c, tt = wp.tid()
+    t = row0 + tt
+    p, o, n, i = patch_row(t, row_patch, voff)
+    if c >= bcols[p]:
+        return
+    col = boff[p] + c * n
+    a = moff[p] + n * (n + 1) / 2 + i * (i + 1) / 2 + i
+    acc = wp.float64(0.0)
+    for j in range(i, n):
+        acc += M[a] * T[col + j]
+        a += j + 1
+    X[col + i] = -s[t] * acc
 
 
 @wp.kernel
@@ -454,19 +514,19 @@ def gather_rows(C: wp.array(dtype=wp.float64), rows: wp.array(dtype=wp.int32), n
 @wp.kernel
 def low_rank_update(
     C: wp.array(dtype=wp.float64),
-    G: wp.array(dtype=wp.float64),
-    H: wp.array(dtype=wp.float64),
+    L: wp.array(dtype=wp.float64),
+    R: wp.array(dtype=wp.float64),
     n: wp.int32,
     r: wp.int32,
     out: wp.array(dtype=wp.float64),
 ):
-    """out = C − G H: out[i, j] = C[i, j] − Σ_a G[i, a] H[a, j] (C, out n × n, G n × r, H r × n, all
-    row-major; j is the fastest launch index: C, H and out are read/written coalesced, G[i, a] is broadcast).
-    The Woodbury update of a dense coarse inverse on the device."""
+    """out = C − Lᵀ R: out[i, j] = C[i, j] − Σ_a L[a, i] R[a, j] (C, out n × n; L, R r × n; all row-major;
+    j is the fastest launch index: C, R and out are read/written coalesced, L[a, i] is broadcast).
+    The Woodbury update of a dense coarse inverse on the device, with L = C[S, :] and R = W C[S, :]."""
     i, j = wp.tid()
     acc = wp.float64(0.0)
     for a in range(r):
-        acc += G[i * r + a] * H[a * n + j]
+        acc += L[a * n + i] * R[a * n + j]
     out[i * n + j] = C[i * n + j] - acc
 
 

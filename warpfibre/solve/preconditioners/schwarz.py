@@ -489,18 +489,28 @@ class Schwarz(HostPreconditioner):
         # discrete-harmonic extension into each box interior
         G = np.flatnonzero(dof_iface)
         kig_phi = (k[:, G] @ phi_g[G]).tocsr()  # (n, nc): K_·Γ Φ_Γ
-        ext_r, ext_c, ext_v = [], [], []
         dof_box = node_box[node]
         interior = np.flatnonzero(~dof_iface)
         order = interior[np.argsort(dof_box[interior], kind="stable")]  # interior DOFs grouped by box, ascending
         boxes_i, starts = np.unique(dof_box[order], return_index=True)
         bounds = np.append(starts, order.size)
+        s_ii = inverse_sqrt_diagonal(k.diagonal()[order], "the box interiors of K")
+        ext_r, ext_c, ext_v = self._harmonic_extension(k, order, boxes_i, bounds, s_ii, kig_phi[order].tocsr())
+        phi = phi_g.tocoo()
+        r = np.concatenate([phi.row, ext_r])
+        c = np.concatenate([phi.col, ext_c])
+        v = np.concatenate([phi.data, ext_v])
+        return sp.csc_matrix((v, (r, c)), shape=(n, nc))
+
+    def _harmonic_extension(self, k, order, boxes_i, bounds, s_ii, rhs_ii):
+        """(rows, cols, values) of X_I = −K_II⁻¹ (K_IΓ Φ_Γ) in every box interior (``order[bounds[b]:
+        bounds[b+1]]`` = the interior DOFs of box ``boxes_i[b]``, ``s_ii`` their diag(K)^-½, ``rhs_ii`` the
+        rows ``order`` of K_·Γ Φ_Γ); one sparse LU per box here (:class:`~.schwarz_device.SchwarzDevice`
+        does it with dense device kernels)."""
         # an interior DOF has no segment into another box, so K restricted to all interiors is block diagonal
         # by box: slice and scale it once, then take each box's diagonal block by contiguous ranges
-        k_ii = k[order][:, order].tocsr()
-        s_ii = inverse_sqrt_diagonal(k_ii.diagonal(), "the box interiors of K")
-        a_ii = sp.csr_matrix(sp.diags(s_ii) @ k_ii @ sp.diags(s_ii))
-        rhs_ii = kig_phi[order].tocsr()
+        a_ii = sp.csr_matrix(sp.diags(s_ii) @ k[order][:, order] @ sp.diags(s_ii))
+        ext_r, ext_c, ext_v = [np.zeros(0, dtype=np.int64)], [np.zeros(0, dtype=np.int64)], [np.zeros(0)]
         for bb, lo, hi in zip(boxes_i, bounds[:-1], bounds[1:]):
             rhs = rhs_ii[lo:hi]
             cols = np.unique(rhs.indices)
@@ -515,11 +525,7 @@ class Schwarz(HostPreconditioner):
             ext_r.append(order[lo + ii])
             ext_c.append(cols[jj])
             ext_v.append(x[ii, jj])
-        phi = phi_g.tocoo()
-        r = np.concatenate([phi.row] + ext_r)
-        c = np.concatenate([phi.col] + ext_c)
-        v = np.concatenate([phi.data] + ext_v)
-        return sp.csc_matrix((v, (r, c)), shape=(n, nc))
+        return np.concatenate(ext_r), np.concatenate(ext_c), np.concatenate(ext_v)
 
     @staticmethod
     def _cut_blocks(model, k):

@@ -189,7 +189,7 @@ PANEL = 32  # columns per panel of the blocked device Cholesky and L⁻¹
 
 def factor_patch_set(device, idx: wp.array, scale: wp.array, row_patch: wp.array, voff_d: wp.array, moff_d: wp.array,
                      voff: np.ndarray, p0: int, p1: int, csr: tuple, out: wp.array,
-                     names: np.ndarray | None = None) -> None:
+                     names: np.ndarray | None = None, what: str = "patch") -> None:
     """Patches p0 … p1−1 of a patch set (rows ``idx`` = global DOFs, ``scale`` = s, ``row_patch``, ``voff``
     = first rows, on the device, and ``voff`` on the host; ``moff_d`` = where each M_p goes in ``out``):
     dense scaled A_p gathered from K's device ``csr``, blocked Cholesky, M_p = L_p⁻¹, packed into ``out``
@@ -215,7 +215,7 @@ def factor_patch_set(device, idx: wp.array, scale: wp.array, row_patch: wp.array
     b = int(bad.numpy()[0])
     if b:
         name = b - 1 if names is None else int(names[b - 1])
-        raise NetworkCannotBearShear("mechanism", f"patch {name} of K is (numerically) singular (zero-energy "
+        raise NetworkCannotBearShear("mechanism", f"{what} {name} of K is (numerically) singular (zero-energy "
                                      "modes): a Cholesky pivot² ≤ 1e-14")
     _blocked_lower_inverse(p0, nq, nmax, voff_d, aoff_d, A, M, device)
     wp.launch(K.pack_factor, dim=(nq, nmax, nmax), inputs=[p0, voff_d, aoff_d, moff_d, M, out], device=device)
@@ -258,6 +258,78 @@ def _blocked_lower_inverse(p0: int, nq: int, nmax: int, voff: wp.array, aoff: wp
         if kend < nmax:
             wp.launch(K.tri_inverse_trailing, dim=(nq, nmax - kend, kend), inputs=[k0, kend, p0, voff, aoff, A, M],
                       device=device)
+
+
+def harmonic_extension_on_device(device, k: sp.csr_matrix, order: np.ndarray, boxes_i: np.ndarray,
+                                 bounds: np.ndarray, s_ii: np.ndarray, rhs_ii: sp.csr_matrix):
+    """The GDSW harmonic extension X_I = −K_II⁻¹ (K_IΓ Φ_Γ) by Warp kernels: the box interiors are a patch
+    set (factored by :func:`factor_patch_set`: dense gather, blocked Cholesky and L⁻¹, packing), each box's
+    right-hand sides are the columns of K_IΓ Φ_Γ it touches, gathered into dense column-major blocks by
+    index arithmetic (no loop over boxes), and :data:`multi_lower` / :data:`multi_upper` apply the factors.
+    Arguments and result as :meth:`~.schwarz.Schwarz._harmonic_extension`; interior DOFs of a box ascend."""
+    K = _kernels()
+    nc = rhs_ii.shape[1]
+    rhs = rhs_ii.tocoo()
+    box_of_row = np.searchsorted(bounds, np.arange(order.size), side="right") - 1
+    key = box_of_row[rhs.row].astype(np.int64) * nc + rhs.col
+    ukey, key_of_nz = np.unique(key, return_inverse=True)  # (box, column) pairs, sorted by box then column
+    if ukey.size == 0:
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), np.zeros(0)
+    kbox, kcol = ukey // nc, ukey % nc
+    used = np.unique(kbox)  # boxes with a right-hand side: the patch set
+    q_of_box = np.full(boxes_i.size, -1)
+    q_of_box[used] = np.arange(used.size)
+    lo, sizes = bounds[used], bounds[used + 1] - bounds[used]
+    cb = np.bincount(q_of_box[kbox], minlength=used.size)
+    first_key = np.concatenate([[0], np.cumsum(cb)[:-1]])
+    lc = np.arange(ukey.size) - first_key[q_of_box[kbox]]  # local column of each key inside its box
+    boff = np.concatenate([[0], np.cumsum(sizes * cb)]).astype(np.int64)
+    if boff[-1] >= 2**31:
+        raise InputError("schwarz_device: the harmonic-extension blocks exceed int32 indexing")
+    kq = q_of_box[kbox]
+    Bh = np.zeros(int(boff[-1]))
+    nzq = kq[key_of_nz]
+    Bh[boff[nzq] + lc[key_of_nz] * sizes[nzq] + (rhs.row - lo[nzq])] = rhs.data
+    voff = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+    entries = patch_entries("cholesky", sizes)
+    dofs = np.concatenate([order[a:a + m] for a, m in zip(lo, sizes)])
+    scale = np.concatenate([s_ii[a:a + m] for a, m in zip(lo, sizes)])
+    i32 = dict(dtype=wp.int32, device=device)
+    idx_d = wp.array(dofs.astype(np.int32), **i32)
+    s_d = wp.array(scale, dtype=wp.float64, device=device)
+    rowp_d = wp.array(np.repeat(np.arange(used.size), sizes).astype(np.int32), **i32)
+    voff_d = wp.array(voff.astype(np.int32), **i32)
+    boff_d = wp.array(boff[:-1].astype(np.int32), **i32)
+    cb_d = wp.array(cb.astype(np.int32), **i32)
+    B = wp.array(Bh, dtype=wp.float64, device=device)
+    T = wp.zeros_like(B)
+    X = wp.zeros_like(B)
+    csr = _csr_arrays(k, device)
+    p0 = 0
+    while p0 < used.size:  # chunks of boxes whose packed factors stay below CHUNK_BYTES
+        p1, size, moff = p0, 0, np.zeros(used.size, dtype=np.int64)
+        while p1 < used.size and (p1 == p0 or (size + entries[p1]) * 8 <= CHUNK_BYTES):
+            moff[p1] = size
+            size += int(entries[p1])
+            p1 += 1
+        moff_d = wp.array(moff.astype(np.int32), **i32)
+        Mf = wp.zeros(size, dtype=wp.float64, device=device)
+        factor_patch_set(device, idx_d, s_d, rowp_d, voff_d, moff_d, voff, p0, p1, csr, Mf,
+                         names=boxes_i[used], what="box interior")
+        row0, rows, cmax = int(voff[p0]), int(voff[p1] - voff[p0]), int(cb[p0:p1].max())
+        args = [row0, rowp_d, voff_d, moff_d, Mf, s_d, boff_d, cb_d]
+        wp.launch(K.multi_lower, dim=(cmax, rows), inputs=args + [B, T], device=device)
+        wp.launch(K.multi_upper, dim=(cmax, rows), inputs=args + [T, X], device=device)
+        del Mf
+        p0 = p1
+    x = X.numpy()
+    reps = sizes[kq]  # each key's block column has its box's interior size
+    pos = np.arange(int(boff[-1]))
+    key_start = boff[kq] + lc * sizes[kq]
+    rows_all = order[np.repeat(lo[kq] - key_start, reps) + pos]
+    cols_all = np.repeat(kcol, reps)
+    keep = np.abs(x) >= 1e-300
+    return rows_all[keep], cols_all[keep], x[keep]
 
 
 class SchwarzDevice(Preconditioner):
@@ -315,6 +387,11 @@ class SchwarzDevice(Preconditioner):
         class _Geometry(Schwarz):  # the host Schwarz's boxes, patches and coarse space, without its factorisations
             factor_patches = False
             factor_coarse = False
+
+            def _harmonic_extension(self_, k_, order, boxes_i, bounds, s_ii, rhs_ii):
+                if factor_on != "device":
+                    return Schwarz._harmonic_extension(self_, k_, order, boxes_i, bounds, s_ii, rhs_ii)
+                return harmonic_extension_on_device(device, k_, order, boxes_i, bounds, s_ii, rhs_ii)
 
         geo = _Geometry(model, k, target_dofs=target_dofs, boxes=boxes, overlap=overlap, coarse=coarse,
                         merge_length=merge_length, **coarse_options)  # geneo_tau, geneo_nev, geneo_max

@@ -205,8 +205,8 @@ def _probe_backward_error(P: SchwarzDevice, C, kc: sp.spmatrix, v: np.ndarray) -
 def coarse_inverse_update_device(P: SchwarzDevice, kc_new: sp.spmatrix):
     """(K_c,new⁻¹ as a new device array, rank) by the Woodbury update of :func:`coarse_inverse_update`, with
     the n_c² work on the device: only the |S| changed rows of C = K_c⁻¹ come to the host (gather_rows), the
-    host forms the small factor W = sym((I + D C_SS)⁻¹ D) and G = C_{:S} W (n_c × |S|), and the device writes
-    C − G C_{S:} (low_rank_update). None (invert afresh) when too many rows changed, the small system is
+    host forms the small factor W = sym((I + D C_SS)⁻¹ D) and W C_{S:} (|S| × n_c), and the device writes
+    C − C_{:S} (W C_{S:}) (low_rank_update). None (invert afresh) when too many rows changed, the small system is
     singular, or the result's backward error on a random probe, max|K_new C v − v| / (‖K_new‖_∞ max|C v|),
     exceeds max(1e-10, 100 × that of P's own inverse)."""
     import warp as wp
@@ -223,13 +223,15 @@ def coarse_inverse_update_device(P: SchwarzDevice, kc_new: sp.spmatrix):
     H = wp.empty(r * n, dtype=wp.float64, device=dev)  # C[S, :] = C[:, S]ᵀ (C symmetric)
     wp.launch(K.gather_rows, dim=(r, n), inputs=[P.cinv, wp.array(rows.astype(np.int32), dtype=wp.int32, device=dev),
                                                  n, H], device=dev)
-    cs = H.numpy().reshape(r, n).T  # (n_c, |S|)
-    w = _woodbury_factor(d, rows, cs[rows])
+    h = H.numpy().reshape(r, n)  # C_{S:} = C_{:S}ᵀ
+    w = _woodbury_factor(d, rows, h[:, rows].T)
     if w is None:
         return None
-    G = wp.array(np.ascontiguousarray(cs @ w).ravel(), dtype=wp.float64, device=dev)  # (n_c, |S|) row-major
+    # C − C_{:S} (W C_{S:}) — this association, as on the host: (C_{:S} W) C_{S:} loses ~4 digits (W spans
+    # the stiffness change's range; measured backward error 1.2e-10 against 5.5e-14)
+    R = wp.array(np.ascontiguousarray(w @ h).ravel(), dtype=wp.float64, device=dev)  # (|S|, n_c) row-major
     C_new = wp.empty(n * n, dtype=wp.float64, device=dev)
-    wp.launch(K.low_rank_update, dim=(n, n), inputs=[P.cinv, G, H, n, r, C_new], device=dev)
+    wp.launch(K.low_rank_update, dim=(n, n), inputs=[P.cinv, H, R, n, r, C_new], device=dev)
     v = np.random.default_rng(0).standard_normal(n)
     err_new = _probe_backward_error(P, C_new, kc_new, v)
     err_old = _probe_backward_error(P, P.cinv, P.kc, v)
