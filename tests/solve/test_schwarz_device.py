@@ -220,19 +220,21 @@ def test_auto_and_options(refs):
         build_preconditioner(op, "schwarz_device", k=k, patch_form="lu")
 
 
-@pytest.mark.parametrize("form", ["cholesky", "inverse"])
-def test_patch_storage_split_over_chunks(refs, pre, monkeypatch, form):
+@pytest.mark.parametrize("form,factor_on", [("cholesky", "host"), ("inverse", "host"), ("cholesky", "device")])
+def test_patch_storage_split_over_chunks(refs, pre, monkeypatch, form, factor_on):
     """Patch operators split over several chunks (as at paper scale, ≤ 1 GiB each) apply exactly as one chunk,
-    also after a cast to float32 and a sweep update that rewrites a chunk."""
+    also after a cast to float32 and a sweep update that rewrites a chunk — with device factors also the
+    chunked device factorisation, harmonic extension and re-factorisation of touched patches."""
     import warpfibre.solve.preconditioners.schwarz_device as sd
     from warpfibre.solve.preconditioners.update import updated_schwarz
 
     name = "incl_mu1e6_k1e13"
     model, op, k, *_ = refs(name)
-    one = pre(name, patch_form=form)
+    one = pre(name, patch_form=form, factor_on=factor_on)
     monkeypatch.setattr(sd, "CHUNK_BYTES", 1 << 20)  # 1 MiB: several chunks here
-    many = build_preconditioner(op, "schwarz_device", k=k, patch_form=form, **OPTS)
+    many = build_preconditioner(op, "schwarz_device", k=k, patch_form=form, factor_on=factor_on, **OPTS)
     assert len(one.chunks) == 1 and len(many.chunks) >= 3
+    np.testing.assert_array_equal(one.phi.toarray(), many.phi.toarray())
     r = op.asarray(_rand(model.n_dof, 5))
     outs = []
     for P in (one, many, one.with_patch_precision("float32"), many.with_patch_precision("float32"),
