@@ -187,28 +187,13 @@ def _refactor_on_device(P: SchwarzDevice, Q: SchwarzDevice, k_new: sp.csr_matrix
                          voff, 0, int(T.size), csr, arr, names=T)
 
 
-def _probe_backward_error(P: SchwarzDevice, C, kc: sp.spmatrix, v: np.ndarray) -> float:
-    """max|K_c (C v) − v| / (‖K_c‖_∞ max|C v|) with C v by the apply's own device GEMV kernel."""
-    import warp as wp
-
-    from .schwarz_device import _kernels
-
-    dev = P.device
-    x = wp.array(v, dtype=wp.float64, device=dev)
-    y = wp.zeros(P.nc, dtype=wp.float64, device=dev)
-    wp.launch(_kernels().dense_symv_split, dim=(P.nsplit, P.nc), inputs=[C, x, P.nc, P.split_chunk, y], device=dev)
-    cy = y.numpy()
-    res = sp.csr_matrix(kc) @ cy - v
-    return float(np.abs(res).max() / (abs(kc).sum(axis=1).max() * max(np.abs(cy).max(), 1e-300)))
-
-
 def coarse_inverse_update_device(P: SchwarzDevice, kc_new: sp.spmatrix):
     """(K_c,new⁻¹ as a new device array, rank) by the Woodbury update of :func:`coarse_inverse_update`, with
     the n_c² work on the device: only the |S| changed rows of C = K_c⁻¹ come to the host (gather_rows), the
     host forms the small factor W = sym((I + D C_SS)⁻¹ D) and W C_{S:} (|S| × n_c), and the device writes
     C − C_{:S} (W C_{S:}) (low_rank_update). None (invert afresh) when too many rows changed, the small system is
-    singular, or the result's backward error on a random probe, max|K_new C v − v| / (‖K_new‖_∞ max|C v|),
-    exceeds max(1e-10, 100 × that of P's own inverse)."""
+    singular, or the host's backward-error test on the changed rows fails (the rows of C_new it needs, those
+    K_S touches, come to the host for it)."""
     import warp as wp
 
     from .schwarz_device import _kernels
@@ -232,10 +217,15 @@ def coarse_inverse_update_device(P: SchwarzDevice, kc_new: sp.spmatrix):
     R = wp.array(np.ascontiguousarray(w @ h).ravel(), dtype=wp.float64, device=dev)  # (|S|, n_c) row-major
     C_new = wp.empty(n * n, dtype=wp.float64, device=dev)
     wp.launch(K.low_rank_update, dim=(n, n), inputs=[P.cinv, H, R, n, r, C_new], device=dev)
-    v = np.random.default_rng(0).standard_normal(n)
-    err_new = _probe_backward_error(P, C_new, kc_new, v)
-    err_old = _probe_backward_error(P, P.cinv, P.kc, v)
-    if not (np.isfinite(err_new) and err_new <= max(1e-10, 100.0 * err_old)):
+    # the host's acceptance test on the changed rows: it needs the rows R of C_new that K_S touches
+    kcs = sp.csr_matrix(kc_new)[rows]
+    R_rows = np.unique(kcs.indices)
+    CR = wp.empty(R_rows.size * n, dtype=wp.float64, device=dev)
+    wp.launch(K.gather_rows, dim=(R_rows.size, n), inputs=[C_new, wp.array(R_rows.astype(np.int32), dtype=wp.int32,
+                                                                            device=dev), n, CR], device=dev)
+    c_r = CR.numpy().reshape(R_rows.size, n)
+    c_s = c_r[np.searchsorted(R_rows, rows)] if np.isin(rows, R_rows).all() else None
+    if c_s is None or not _changed_rows_accurate(kcs, rows, kcs[:, R_rows] @ c_r, c_s):
         return None
     return C_new, r
 
@@ -288,12 +278,18 @@ def coarse_inverse_update(P: SchwarzDevice, kc_new: sp.spmatrix) -> tuple[np.nda
         return None
     c_new = C - cs @ (w @ cs.T)  # no n_c × n_c temporaries beyond the result
     kcs = sp.csr_matrix(kc_new)[rows]
-    resid = kcs @ c_new
-    resid[np.arange(rows.size), rows] -= 1.0
-    scale = abs(kcs).sum(axis=1).max() * np.abs(c_new[rows]).max()
-    if not (np.all(np.isfinite(resid)) and np.abs(resid).max() <= 1e-10 * scale):
+    if not _changed_rows_accurate(kcs, rows, kcs @ c_new, c_new[rows]):
         return None
     return c_new, int(rows.size)
+
+
+def _changed_rows_accurate(kcs: sp.csr_matrix, rows: np.ndarray, kc_c: np.ndarray, c_s: np.ndarray) -> bool:
+    """The update's acceptance test: the relative backward error of K_new C_new = I on the changed rows,
+    max|K_S C − I_S| / (‖K_S‖_∞ max|C_S|) ≤ 1e-10 (``kc_c`` = K_S C, ``c_s`` = C's rows S)."""
+    resid = kc_c.copy()
+    resid[np.arange(rows.size), rows] -= 1.0
+    scale = abs(kcs).sum(axis=1).max() * np.abs(c_s).max()
+    return bool(np.all(np.isfinite(resid)) and np.abs(resid).max() <= 1e-10 * scale)
 
 
 class PreconditionerCache:
