@@ -462,18 +462,24 @@ class Schwarz(HostPreconditioner):
         iface = np.zeros(n_nodes, dtype=bool)
         iface[a[cross]] = True
         iface[b[cross]] = True
-        # set of boxes each interface node touches (its own and its neighbours')
-        touch = {}
-        for u, v in zip(np.concatenate([a[cross], b[cross]]), np.concatenate([b[cross], a[cross]])):
-            touch.setdefault(int(u), {int(node_box[u])}).add(int(node_box[v]))
-        groups = {}
-        for u, s in touch.items():
-            groups.setdefault(tuple(sorted(s)), []).append(u)
+        # the set of boxes each interface node touches (its own and its neighbours'), as a row of box ids
+        # padded with −1: rows compare like the sorted tuples (−1 sorts before every box), so the groups
+        # come out in the order of the sorted sets
+        u = np.concatenate([a[cross], b[cross], a[cross], b[cross]])
+        bx = np.concatenate([node_box[b[cross]], node_box[a[cross]], node_box[a[cross]], node_box[b[cross]]])
+        pairs = np.unique(np.stack([u, bx], axis=1), axis=0)  # (node, box), sorted by node then box
+        nodes_i, first, count = np.unique(pairs[:, 0], return_index=True, return_counts=True)
+        sets = np.full((nodes_i.size, int(count.max(initial=1))), -1, dtype=np.int64)
+        sets[np.repeat(np.arange(nodes_i.size), count), np.arange(pairs.shape[0]) - np.repeat(first, count)] = pairs[:, 1]
+        _, group_of = np.unique(sets, axis=0, return_inverse=True)
+        group_of = np.asarray(group_of).ravel()
+        by_group = np.argsort(group_of, kind="stable")  # nodes ascending inside each group
+        g_start = np.searchsorted(group_of[by_group], np.arange(group_of.max(initial=-1) + 2))
         dof_iface = iface[node]
         rows_l, cols_l, vals_l = [], [], []
         nc = 0
-        for key in sorted(groups):
-            gn = np.array(sorted(groups[key]))
+        for g in range(g_start.size - 1):
+            gn = nodes_i[by_group[g_start[g]:g_start[g + 1]]]
             rows = dofs_of_node(gn)  # the DOFs of the group's nodes, ascending
             if rows.size == 0:
                 continue
