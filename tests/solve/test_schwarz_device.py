@@ -312,6 +312,8 @@ def test_float32_coarse_factor(refs, factor_on):
     assert potential(k, f, w) <= pi_ref + 1e-10 * abs(pi_ref)
     _, info64 = solve_pcg(op, GAMMA, rtol=1e-10, precond=P64)
     assert info["iterations"] <= info64["iterations"] + 5
+    with pytest.raises(InputError, match="coarse_dense_max='many'"):
+        build_preconditioner(op, "schwarz_device", k=k, coarse_dense_max="many", **small)
     with pytest.raises(InputError, match="coarse_precision='float16'"):
         build_preconditioner(op, "schwarz_device", k=k, coarse_precision="float16", **small)
 

@@ -20,7 +20,8 @@ reused); what changes is how the local problems are solved:
 * coarse level: Φ (and Φᵀ) as device CSR; K_c = ΦᵀKΦ is inverted densely
   (float64, symmetric, from its Cholesky factor: LAPACK, or the same device
   kernels with ``factor_on="device"``) and applied as a device GEMV when
-  n_c ≤ ``coarse_dense_max``; beyond that K_c keeps its host sparse
+  n_c ≤ ``coarse_dense_max`` (default 24,000 on CUDA, 8,192 on the CPU
+  backend); beyond that K_c keeps its host sparse
   LU and only the n_c-vectors Φᵀr / K_c⁻¹Φᵀr cross the bus (``on_device``
   is then False). ``coarse_precision="float32"`` stores K_c⁻¹ as a packed
   float32 inverse Cholesky factor instead (the patch layout: half the bytes,
@@ -355,7 +356,7 @@ class SchwarzDevice(Preconditioner):
         patch_precision: str = "float64",
         patch_form: str = "cholesky",
         factor_on: str | None = None,
-        coarse_dense_max: int = 8192,
+        coarse_dense_max: int | None = None,
         coarse_precision: str = "float64",
         max_bytes: float | None = None,
         **coarse_options,
@@ -465,6 +466,13 @@ class SchwarzDevice(Preconditioner):
         self.phi = geo.phi
         self.kc = geo.kc
         self.coarse_shift = geo.coarse_shift
+        if coarse_dense_max is None:  # CUDA: 24k (4.6 GB float64; the 300k-DOF GDSW and Mikado GenEO spaces fit,
+            # the apply stays graph-capturable); next to the CPU backend, where LAPACK inverts it: 8,192
+            coarse_dense_max = 24000 if wp.get_device(device).is_cuda else 8192
+        if isinstance(coarse_dense_max, bool) or not isinstance(coarse_dense_max, (int, np.integer)) or \
+                coarse_dense_max < 0:
+            raise InputError(f"coarse_dense_max={coarse_dense_max!r}: must be a non-negative integer (the largest "
+                             "coarse size inverted densely)")
         self.coarse_dense_max = int(coarse_dense_max)
         self.coarse_form = "dense"  # or "cholesky": packed float32 inverse factor (coarse_precision="float32")
         self.coarse_bytes = 0
