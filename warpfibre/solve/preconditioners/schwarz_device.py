@@ -36,7 +36,10 @@ its bandwidth floor (BENCHMARKS.md).
 Default boxes of 300 DOF with an overlap of 3 l_c (host ``schwarz``: 1,300 / 4.5):
 on a GPU the apply is bandwidth-bound, and studies/bench_patch_tradeoff.py
 measured iterations × bytes per iteration lowest there (93 iterations at 48k DOF
-vs 77 with overlap 4.5, but 0.63 vs 1.16 GB of float64 patch factors).
+vs 77 with overlap 4.5, but 0.63 vs 1.16 GB of float64 patch factors). With a
+GenEO coarse space (Mikado) the defaults are 1,300 / 4.5: at 293k DOF they give
+18,872 coarse vectors (6.4 %, dense on the device; 60 iterations on one H100),
+where 300 / 3 gives 36,458 (12.4 %, beyond a dense coarse inverse).
 
 ``patch_dof`` (optional) sets the box grid so that the mean patch *including
 its overlap* is about that many DOFs (memory ∝ Σ n_p², the apply streams it
@@ -348,8 +351,8 @@ class SchwarzDevice(Preconditioner):
         k: sp.csr_matrix,
         device: str = "cpu",
         patch_dof: float | None = None,
-        target_dofs: int = 300,
-        overlap: float = 3.0,
+        target_dofs: int | None = None,
+        overlap: float | None = None,
         coarse: str | None = "gdsw",
         merge_length: float = 1e-2,
         boxes: tuple[int, int] | None = None,
@@ -379,6 +382,11 @@ class SchwarzDevice(Preconditioner):
         self.patch_form = patch_form
         self.factor_on = factor_on
         t0 = time.perf_counter()
+        geneo = coarse in ("geneo", "gdsw+geneo")
+        if overlap is None:
+            overlap = 4.5 if geneo else 3.0
+        if target_dofs is None:
+            target_dofs = 1300 if geneo else 300
         if patch_dof is not None:
             if not (patch_dof > 0):
                 raise InputError(f"patch_dof={patch_dof!r}: must be positive")
