@@ -1,7 +1,8 @@
 #!/bin/bash
 # One GPU lease, run from the repository root on the device machine (see BENCHMARKS.md, "GPU recipe").
-# Usage: studies/gpu/lease.sh STEP   (STEP = matvec | voronoi | mikado | solver | probe); results under $OUT/STEP.
+# Usage: studies/gpu/lease.sh STEP   (STEP = matvec | voronoi | mikado | solver | probe | next); results under $OUT/STEP.
 set -u
+SELF=$(readlink -f "$0")
 test -d /tmp/gw/warp || { echo "warp not unpacked in /tmp/gw"; exit 3; }
 export PYTHONPATH=/tmp/gw:$PWD PYTHONUNBUFFERED=1 WARP_CACHE_PATH=/tmp/wc
 ln -sfn ../kernels warpfibre/kernels   # warpfibre is not installed there: the kernels subpackage by symlink
@@ -18,5 +19,12 @@ case $step in
   solver)  timeout "${T:-540}" python3 bench_solver.py --device cuda:0 --parts sizes --sizes 1e4 3e4 1e5 3e5 --repeat 3 \
              --out "$OUT/solver" "$@" ;;
   probe)   timeout "${T:-540}" python3 gpu_probe.py --device cuda:0 --out "$OUT/probe" "$@" ;;
+  # the fifth session's plan in one call (≈ 8.5 min): blocked device setup, device sweep update, split rows,
+  # float32 coarse factor, the size sweep with device factors, Mikado with one BLAS thread per GenEO worker
+  next)    cd .. && T=110 bash "$SELF" voronoi --variants box300-ov3-devfactor,box300-ov3-devfactor-c32 --no-host \
+             --row-splits 1 4
+           T=150 bash "$SELF" solver --only schwarz_device --only-options factor_on=device
+           T=250 bash "$SELF" mikado --variants geneo-box1300-ov4.5-devfactor --no-host --no-sweep-update \
+             --row-splits 1 4 ;;
   *) echo "unknown step $step"; exit 2 ;;
 esac
