@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from _bench import cpu_model, fmt, median_time, run_cases
+from _bench import cpu_model, fmt, median_time, record_variant, run_cases
 
 GAMMA = 1e-5
 # (label, options) of the schwarz_device variants; the memory/bandwidth knob is the patch size
@@ -268,53 +268,30 @@ def run_case(name, args, results, write):
             log(f"[{name}] {label}: setup failed: {e}")
             write()
             continue
+        def measure(lab, Q, n_apply=args.n_apply):
+            row = run_variant(lab, Q, op, k, f, pi_d, h_d, dev, sync, args.rtol, n_apply, maxiter)
+            if row.get("apply_bytes"):
+                row["apply_floor_seconds"] = row["apply_bytes"] / (rec["copy_bandwidth_GBps"] * 1e9)
+            return row
+
         for prec in args.precisions.split(","):
             lab = f"{label}-{prec}"
-            try:
-                Q = P if prec == "float64" else P.with_patch_precision(prec)
-                row = run_variant(lab, Q, op, k, f, pi_d, h_d, dev, sync, args.rtol, args.n_apply, maxiter)
-                if row.get("apply_bytes"):
-                    row["apply_floor_seconds"] = row["apply_bytes"] / (rec["copy_bandwidth_GBps"] * 1e9)
-            except Exception as e:
-                row = {"variant": lab, "error": f"{type(e).__name__}: {str(e)[:300]}",
-                       "traceback": traceback.format_exc()[-800:]}
-            rec["variants"].append(row)
-            log(f"[{name}] {lab}: " + json.dumps({k_: v for k_, v in row.items() if k_ not in ("info", "traceback")},
-                                                   default=str))
-            write()
-            if row.get("error") is None and prec == "float32":
-                del Q
+            record_variant(rec, name, lab, lambda P=P, prec=prec, lab=lab: measure(
+                lab, P if prec == "float64" else P.with_patch_precision(prec)), write, log)
         for q in args.row_splits:  # the factor apply with each patch row's sums split over q threads
             if q == 1 or P.patch_form != "cholesky":
                 continue
             lab = f"{label}-float64-split{q}"
-            try:
-                row = run_variant(lab, P.with_row_split(q), op, k, f, pi_d, h_d, dev, sync, args.rtol, args.n_apply,
-                                  maxiter)
-                if row.get("apply_bytes"):
-                    row["apply_floor_seconds"] = row["apply_bytes"] / (rec["copy_bandwidth_GBps"] * 1e9)
-            except Exception as e:
-                row = {"variant": lab, "error": f"{type(e).__name__}: {str(e)[:300]}"}
-            rec["variants"].append(row)
-            log(f"[{name}] {lab}: " + json.dumps({k_: v for k_, v in row.items() if k_ not in ("info", "traceback")},
-                                                   default=str))
-            write()
+            record_variant(rec, name, lab, lambda P=P, q=q, lab=lab: measure(lab, P.with_row_split(q)), write, log)
         if args.sweep_update and label == variants[0][0]:
             rec["variants"].append(sweep_update(label, P, model, k, op, args, dev, sync, maxiter))
             write()
         del P
         log(f"[{name}] {label} done in {time.perf_counter() - t_case:.1f}s")
     if args.host:
-        try:
-            t = time.perf_counter()
-            P = build_preconditioner(op, "schwarz", k=k, **({"target_dofs": 300} if args.small else {}))
-            row = run_variant("host-schwarz", P, op, k, f, pi_d, h_d, dev, sync, args.rtol, max(3, args.n_apply // 10),
-                              maxiter)
-        except Exception as e:
-            row = {"variant": "host-schwarz", "error": f"{type(e).__name__}: {str(e)[:300]}"}
-        rec["variants"].append(row)
-        log(f"[{name}] host-schwarz: " + json.dumps({k_: v for k_, v in row.items() if k_ != "info"}, default=str))
-        write()
+        record_variant(rec, name, "host-schwarz", lambda: run_variant(
+            "host-schwarz", build_preconditioner(op, "schwarz", k=k, **({"target_dofs": 300} if args.small else {})),
+            op, k, f, pi_d, h_d, dev, sync, args.rtol, max(3, args.n_apply // 10), maxiter), write, log)
 
 
 def to_markdown(meta, results) -> str:
