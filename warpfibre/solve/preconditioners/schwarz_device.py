@@ -191,25 +191,39 @@ def _csr_arrays(m: sp.spmatrix, device) -> tuple:
 PANEL = 32  # columns per panel of the blocked device Cholesky and L⁻¹
 
 
-def factor_patch_set(device, idx: wp.array, scale: wp.array, row_patch: wp.array, voff_d: wp.array, moff_d: wp.array,
-                     voff: np.ndarray, p0: int, p1: int, csr: tuple, out: wp.array,
-                     names: np.ndarray | None = None, what: str = "patch") -> None:
-    """Patches p0 … p1−1 of a patch set (rows ``idx`` = global DOFs, ``scale`` = s, ``row_patch``, ``voff``
-    = first rows, on the device, and ``voff`` on the host; ``moff_d`` = where each M_p goes in ``out``):
-    dense scaled A_p gathered from K's device ``csr``, blocked Cholesky, M_p = L_p⁻¹, packed into ``out``
-    (kernels/schwarz.py, "device setup"). A pivot² ≤ 1e-14 → NetworkCannotBearShear("mechanism") naming the
-    patch (``names[p]`` if given: the set may be a subset of the preconditioner's patches)."""
+def chunk_bounds(entries: np.ndarray, itemsize: int) -> tuple[list[tuple[int, int, int]], np.ndarray]:
+    """Consecutive patches grouped into chunks of ≤ CHUNK_BYTES (a patch larger than that gets a chunk of its
+    own): ([(first patch, end patch, entries), …], each patch's start inside its chunk)."""
+    moff = np.zeros(entries.size, dtype=np.int64)
+    bounds = []
+    p0 = 0
+    while p0 < entries.size:
+        p1, size = p0, 0
+        while p1 < entries.size and (p1 == p0 or (size + entries[p1]) * itemsize <= CHUNK_BYTES):
+            moff[p1] = size
+            size += int(entries[p1])
+            p1 += 1
+        bounds.append((p0, p1, size))
+        p0 = p1
+    return bounds, moff
+
+
+def inverse_factors_on_device(device, idx: wp.array, scale: wp.array, row_patch: wp.array, voff_d: wp.array,
+                              voff: np.ndarray, p0: int, p1: int, csr: tuple, label=None) -> tuple[wp.array, wp.array]:
+    """M_p = L_p⁻¹ for the patches p0 … p1−1 of a patch set (rows ``idx`` = global DOFs, ``scale`` = s,
+    ``row_patch``, ``voff_d`` = first rows, on the device; ``voff`` on the host): dense scaled A_p gathered
+    from K's device ``csr``, blocked Cholesky S K_pp S = L_p L_pᵀ, blocked L⁻¹ (kernels/schwarz.py, "device
+    setup"). Returns (M, aoff): the M_p row-major, float64, at offsets aoff[p]. A pivot² ≤ 1e-14 →
+    NetworkCannotBearShear("mechanism") naming ``label(p)`` (default "patch p of K")."""
     K = _kernels()
     sizes = np.diff(voff[p0 : p1 + 1]).astype(np.int64)
-    n_all = voff.size - 1
     aoff_local = np.concatenate([[0], np.cumsum(sizes * sizes)])
     if aoff_local[-1] >= 2**31:
         raise InputError("schwarz_device: a chunk's dense patch matrices exceed int32 indexing")
-    aoff = np.zeros(n_all, dtype=np.int32)
+    aoff = np.zeros(voff.size - 1, dtype=np.int32)
     aoff[p0:p1] = aoff_local[:-1]
     aoff_d = wp.array(aoff, dtype=wp.int32, device=device)
     A = wp.zeros(int(aoff_local[-1]), dtype=wp.float64, device=device)
-    M = wp.zeros(int(aoff_local[-1]), dtype=wp.float64, device=device)
     bad = wp.zeros(1, dtype=wp.int32, device=device)
     row0, rows = int(voff[p0]), int(voff[p1] - voff[p0])
     wp.launch(K.patch_dense_gather, dim=rows, inputs=[idx, scale, row_patch, voff_d, aoff_d, row0, *csr, A],
@@ -218,12 +232,22 @@ def factor_patch_set(device, idx: wp.array, scale: wp.array, row_patch: wp.array
     _blocked_cholesky(p0, nq, nmax, voff_d, aoff_d, A, bad, device)
     b = int(bad.numpy()[0])
     if b:
-        name = b - 1 if names is None else int(names[b - 1])
-        raise NetworkCannotBearShear("mechanism", f"{what} {name} of K is (numerically) singular (zero-energy "
-                                     "modes): a Cholesky pivot² ≤ 1e-14")
+        what = f"patch {b - 1} of K" if label is None else label(b - 1)
+        raise NetworkCannotBearShear("mechanism", f"{what} is (numerically) singular (zero-energy modes): a "
+                                     "Cholesky pivot² ≤ 1e-14")
+    M = wp.zeros(int(aoff_local[-1]), dtype=wp.float64, device=device)
     _blocked_lower_inverse(p0, nq, nmax, voff_d, aoff_d, A, M, device)
-    wp.launch(K.pack_factor, dim=(nq, nmax, nmax), inputs=[p0, voff_d, aoff_d, moff_d, M, out], device=device)
-    del A, M
+    return M, aoff_d
+
+
+def factor_patch_set(device, idx: wp.array, scale: wp.array, row_patch: wp.array, voff_d: wp.array, moff_d: wp.array,
+                     voff: np.ndarray, p0: int, p1: int, csr: tuple, out: wp.array, label=None) -> None:
+    """:func:`inverse_factors_on_device` for patches p0 … p1−1, then M_p packed into ``out`` at ``moff_d[p]``
+    (the two-triangle layout the apply reads, in ``out``'s dtype)."""
+    M, aoff_d = inverse_factors_on_device(device, idx, scale, row_patch, voff_d, voff, p0, p1, csr, label)
+    nmax = int(np.diff(voff[p0 : p1 + 1]).max())
+    wp.launch(_kernels().pack_factor, dim=(p1 - p0, nmax, nmax), inputs=[p0, voff_d, aoff_d, moff_d, M, out],
+              device=device)
 
 
 def _blocked_cholesky(p0: int, nq: int, nmax: int, voff: wp.array, aoff: wp.array, A: wp.array, bad: wp.array,
@@ -309,23 +333,18 @@ def harmonic_extension_on_device(device, k: sp.csr_matrix, order: np.ndarray, bo
     T = wp.zeros_like(B)
     X = wp.zeros_like(B)
     csr = _csr_arrays(k, device)
-    p0 = 0
-    while p0 < used.size:  # chunks of boxes whose packed factors stay below CHUNK_BYTES
-        p1, size, moff = p0, 0, np.zeros(used.size, dtype=np.int64)
-        while p1 < used.size and (p1 == p0 or (size + entries[p1]) * 8 <= CHUNK_BYTES):
-            moff[p1] = size
-            size += int(entries[p1])
-            p1 += 1
-        moff_d = wp.array(moff.astype(np.int32), **i32)
+    bounds, moff = chunk_bounds(entries, 8)  # chunks of boxes whose packed factors stay below CHUNK_BYTES
+    moff_d = wp.array(moff.astype(np.int32), **i32)
+    names = boxes_i[used]
+    for p0, p1, size in bounds:
         Mf = wp.zeros(size, dtype=wp.float64, device=device)
         factor_patch_set(device, idx_d, s_d, rowp_d, voff_d, moff_d, voff, p0, p1, csr, Mf,
-                         names=boxes_i[used], what="box interior")
+                         label=lambda b: f"box interior {int(names[b])} of K")
         row0, rows, cmax = int(voff[p0]), int(voff[p1] - voff[p0]), int(cb[p0:p1].max())
         args = [row0, rowp_d, voff_d, moff_d, Mf, s_d, boff_d, cb_d]
         wp.launch(K.multi_lower, dim=(cmax, rows), inputs=args + [B, T], device=device)
         wp.launch(K.multi_upper, dim=(cmax, rows), inputs=args + [T, X], device=device)
         del Mf
-        p0 = p1
     x = X.numpy()
     reps = sizes[kq]  # each key's block column has its box's interior size
     pos = np.arange(int(boff[-1]))
@@ -440,17 +459,7 @@ class SchwarzDevice(Preconditioner):
         self.tp = wp.zeros(self.rows, dtype=wp.float64, device=device) if patch_form == "cholesky" else None
         # chunks of consecutive patches, each ≤ CHUNK_BYTES: (first row, rows, B array)
         self.chunks = []
-        moff = np.zeros(n_p.size, dtype=np.int64)
-        bounds = []
-        p0 = 0
-        while p0 < n_p.size:
-            p1, size = p0, 0
-            while p1 < n_p.size and (p1 == p0 or (size + entries[p1]) * itemsize <= CHUNK_BYTES):
-                moff[p1] = size
-                size += int(entries[p1])
-                p1 += 1
-            bounds.append((p0, p1, size))
-            p0 = p1
+        bounds, moff = chunk_bounds(entries, itemsize)
         if moff.max(initial=0) + entries.max(initial=0) >= 2**31:
             raise InputError("schwarz_device: a patch inverse chunk exceeds int32 indexing")
         self._voff_np, self._moff_np = voff, moff  # host copies: updated_schwarz_device finds a patch's slot
@@ -463,7 +472,8 @@ class SchwarzDevice(Preconditioner):
             else:
                 arr = wp.zeros(size, dtype=wp_t, device=device)
                 td = time.perf_counter()
-                self._factor_chunk_on_device(p0, p1, n_p, voff, csr, arr)
+                factor_patch_set(device, self.idx, self.scale, self.row_patch, self.voff, self.moff, voff, p0, p1,
+                                 csr, arr)
                 wp.synchronize_device(device)
                 t_dev += time.perf_counter() - td
             self.chunks.append((int(voff[p0]), int(voff[p1] - voff[p0]), arr))
@@ -483,7 +493,6 @@ class SchwarzDevice(Preconditioner):
                              "coarse size inverted densely)")
         self.coarse_dense_max = int(coarse_dense_max)
         self.coarse_form = "dense"  # or "cholesky": packed float32 inverse factor (coarse_precision="float32")
-        self.coarse_bytes = 0
         self.nc = 0 if self.phi is None else int(self.phi.shape[1])
         self.coarse_on_device = True
         self.coarse_solve = None
@@ -523,11 +532,6 @@ class SchwarzDevice(Preconditioner):
             "setup s": ", ".join(f"{a} {b:.3g}" for a, b in self.setup_times.items()),
         }
 
-    def _factor_chunk_on_device(self, p0: int, p1: int, n_p: np.ndarray, voff: np.ndarray, csr, out: wp.array) -> None:
-        """Patches p0 … p1−1 of this preconditioner, factored on the device into ``out`` (their chunk)."""
-        factor_patch_set(self.device, self.idx, self.scale, self.row_patch, self.voff, self.moff, voff, p0, p1, csr,
-                         out)
-
     def set_coarse_matrix(self, kc: sp.spmatrix) -> None:
         """Invert K_c = ΦᵀKΦ: dense when n_c ≤ coarse_dense_max (by LAPACK on the host, or by Warp kernels on
         the device with ``factor_on="device"``; with ``coarse_precision="float32"`` as the packed inverse
@@ -537,9 +541,7 @@ class SchwarzDevice(Preconditioner):
         if self.nc <= self.coarse_dense_max and self.coarse_precision == "float32":
             self._set_coarse_factor(sp.csr_matrix(kc))
         elif self.nc <= self.coarse_dense_max and self.factor_on == "device":
-            self.cinv = self._coarse_inverse_on_device(sp.csr_matrix(kc))
-            self._cinv_host = None  # downloaded when a low-rank update asks for it
-            self.coarse_on_device, self.coarse_solve = True, None
+            self.set_coarse_inverse_device(kc, self._coarse_inverse_on_device(sp.csr_matrix(kc)))
         elif self.nc <= self.coarse_dense_max:
             cinv = dense_inverses(sp.csr_matrix(kc), [np.arange(self.nc)])
             s = cinv[1][0]
@@ -551,8 +553,13 @@ class SchwarzDevice(Preconditioner):
             self.coarse_on_device = False
             self.coarse_solve = _factor(kc, "coarse matrix")
         self.on_device = self.coarse_on_device
-        self.coarse_bytes = (4 * self.nc * (self.nc + 1) if self.coarse_form == "cholesky"
-                             else 8 * self.nc * self.nc if self.coarse_on_device else 0)
+
+    @property
+    def coarse_bytes(self) -> int:
+        """Bytes of the coarse operator one apply reads on the device (0 when the coarse solve is on the host)."""
+        if not self.coarse_on_device or self.phi is None:
+            return 0
+        return 4 * self.nc * (self.nc + 1) if self.coarse_form == "cholesky" else 8 * self.nc * self.nc
 
     def _set_coarse_factor(self, kc: sp.csr_matrix) -> None:
         """K_c⁻¹ = S_c M_cᵀ M_c S_c stored as M_c = L_c⁻¹'s two packed triangles in float32 (the patch layout,
@@ -566,11 +573,11 @@ class SchwarzDevice(Preconditioner):
         self.c_row = wp.zeros(n, **i32)
         self.c_idx = wp.array(np.arange(n, dtype=np.int32), **i32)
         if self.factor_on == "device":
-            M, s = self._coarse_inverse_on_device(kc, factor_only=True)
+            s = inverse_sqrt_diagonal(kc.diagonal(), "coarse matrix")
             packed = wp.zeros(n * (n + 1), dtype=wp.float32, device=dev)
-            wp.launch(_kernels().pack_factor, dim=(1, n, n), inputs=[0, self.c_voff, self.c_moff, self.c_moff, M,
-                                                                     packed], device=dev)
-            del M
+            factor_patch_set(dev, self.c_idx, wp.array(s, dtype=wp.float64, device=dev), self.c_row, self.c_voff,
+                             self.c_moff, np.array([0, n]), 0, 1, _csr_arrays(kc, dev), packed,
+                             label=lambda _: "the coarse matrix")
         else:
             blocks, S = patch_blocks(kc, [np.arange(n)], "cholesky")
             packed = wp.array(blocks[0].astype(np.float32), dtype=wp.float32, device=dev)
@@ -591,7 +598,7 @@ class SchwarzDevice(Preconditioner):
         self._cinv_host = np.ascontiguousarray(cinv, dtype=np.float64)
         self.cinv = wp.array(self._cinv_host.ravel(), dtype=wp.float64, device=self.device)
         self.coarse_on_device, self.coarse_solve = True, None
-        self.coarse_form, self.coarse_bytes = "dense", 8 * self.nc * self.nc
+        self.coarse_form = "dense"
         self.on_device = True
 
     def set_coarse_inverse_device(self, kc: sp.spmatrix, cinv: wp.array) -> None:
@@ -600,7 +607,7 @@ class SchwarzDevice(Preconditioner):
         self.cinv = cinv
         self._cinv_host = None
         self.coarse_on_device, self.coarse_solve = True, None
-        self.coarse_form, self.coarse_bytes = "dense", 8 * self.nc * self.nc
+        self.coarse_form = "dense"
         self.on_device = True
 
     @property
@@ -610,37 +617,22 @@ class SchwarzDevice(Preconditioner):
             self._cinv_host = self.cinv.numpy().reshape(self.nc, self.nc)
         return self._cinv_host
 
-    def _coarse_inverse_on_device(self, kc: sp.csr_matrix, factor_only: bool = False):
-        """K_c⁻¹ (n_c² float64, symmetric) formed by Warp kernels: the scaled K_c gathered densely from its CSR,
-        right-looking Cholesky L Lᵀ = S K_c S, M = L⁻¹, C = S MᵀM S (kernels/schwarz.py, "device setup").
-        A pivot² ≤ 1e-14 (the host criterion) → NetworkCannotBearShear("mechanism")."""
-        K = _kernels()
+    def _coarse_inverse_on_device(self, kc: sp.csr_matrix) -> wp.array:
+        """K_c⁻¹ (n_c² float64, symmetric) formed by Warp kernels: K_c as a one-patch set through
+        :func:`inverse_factors_on_device` (scaled dense gather, blocked Cholesky S K_c S = L Lᵀ, M = L⁻¹), then
+        C = S MᵀM S (gram_lower). A pivot² ≤ 1e-14 (the host criterion) → NetworkCannotBearShear("mechanism")."""
         dev = self.device
         n = self.nc
         if n * n >= 2**31:
             raise InputError(f"schwarz_device: a dense coarse inverse of n_c = {n} exceeds int32 indexing; lower "
                              "coarse_dense_max")
-        s = inverse_sqrt_diagonal(kc.diagonal(), "coarse matrix")
         i32 = dict(dtype=wp.int32, device=dev)
-        one = wp.zeros(1, **i32)
-        voff = wp.array(np.array([0, n], dtype=np.int32), **i32)
-        s_d = wp.array(s, dtype=wp.float64, device=dev)
-        A = wp.zeros(n * n, dtype=wp.float64, device=dev)
-        wp.launch(K.patch_dense_gather, dim=n, inputs=[wp.array(np.arange(n, dtype=np.int32), **i32), s_d,
-                                                       wp.zeros(n, **i32), voff, one, 0, *_csr_arrays(kc, dev), A],
-                  device=dev)
-        bad = wp.zeros(1, **i32)
-        _blocked_cholesky(0, 1, n, voff, one, A, bad, dev)
-        if int(bad.numpy()[0]):
-            raise NetworkCannotBearShear("mechanism", "the coarse matrix is (numerically) singular: a Cholesky "
-                                         "pivot² ≤ 1e-14")
-        M = wp.zeros(n * n, dtype=wp.float64, device=dev)
-        _blocked_lower_inverse(0, 1, n, voff, one, A, M, dev)
-        del A
-        if factor_only:  # (M = L⁻¹ row-major, s): K_c⁻¹ = S MᵀM S
-            return M, s
+        s_d = wp.array(inverse_sqrt_diagonal(kc.diagonal(), "coarse matrix"), dtype=wp.float64, device=dev)
+        M, _ = inverse_factors_on_device(dev, wp.array(np.arange(n, dtype=np.int32), **i32), s_d, wp.zeros(n, **i32),
+                                         wp.array(np.array([0, n], dtype=np.int32), **i32), np.array([0, n]), 0, 1,
+                                         _csr_arrays(kc, dev), label=lambda _: "the coarse matrix")
         C = wp.empty(n * n, dtype=wp.float64, device=dev)
-        wp.launch(K.gram_lower, dim=(n, n), inputs=[n, s_d, M, C], device=dev)
+        wp.launch(_kernels().gram_lower, dim=(n, n), inputs=[n, s_d, M, C], device=dev)
         return C
 
     def apply(self, r: wp.array, z: wp.array) -> None:

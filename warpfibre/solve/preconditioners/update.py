@@ -109,8 +109,6 @@ def updated_schwarz(P, k_old: sp.spmatrix, k_new: sp.spmatrix):
 
 
 def _updated_device(P: SchwarzDevice, k_old: sp.spmatrix, k_new: sp.spmatrix) -> SchwarzDevice:
-    import warp as wp
-
     t0 = time.perf_counter()
     k_new, changed, todo = _touched_patches(P, k_old, k_new)
     Q = copy.copy(P)
@@ -119,22 +117,14 @@ def _updated_device(P: SchwarzDevice, k_old: sp.spmatrix, k_new: sp.spmatrix) ->
         _refactor_on_device(P, Q, k_new, todo)
     elif todo:
         B, S = patch_blocks(k_new, [P.patches[i] for i in todo], P.patch_form)
-        scale = P.scale.numpy().copy()  # on the CPU backend .numpy() is a view of P.scale
-        starts = np.array([c[0] for c in P.chunks])
-        copied: set[int] = set()
+        Q.scale = _scales_with(P, todo, S)
         np_t = np.float64 if P.patch_precision == "float64" else np.float32
-        for i, b, s_ in zip(todo, B, S):
-            v0, v1 = int(P._voff_np[i]), int(P._voff_np[i + 1])
-            scale[v0:v1] = s_
-            c = int(np.searchsorted(starts, v0, side="right") - 1)
-            row0, rows, arr = Q.chunks[c]
-            if c not in copied:  # copy-on-write: P keeps its inverses
-                arr = wp.clone(arr)
-                Q.chunks[c] = (row0, rows, arr)
-                copied.add(c)
-            m0 = int(P._moff_np[i])
-            arr[m0 : m0 + b.size].assign(b.astype(np_t))
-        Q.scale = wp.array(scale, dtype=wp.float64, device=P.device)
+        chunk_of = _chunk_of(P, todo)
+        for c in np.unique(chunk_of):
+            arr = _cloned_chunk(Q, c)
+            for q in np.flatnonzero(chunk_of == c):
+                m0 = int(P._moff_np[todo[q]])
+                arr[m0 : m0 + B[q].size].assign(B[q].astype(np_t))
     what = f"{changed.size} changed DOFs; {len(todo)} of {len(P.patches)} patch inverses re-computed"
     if P.phi is not None and changed.size:
         kc_new = updated_coarse_matrix(P, k_old, k_new, changed)
@@ -164,27 +154,48 @@ def _refactor_on_device(P: SchwarzDevice, Q: SchwarzDevice, k_new: sp.csr_matrix
     dev = P.device
     todo = np.asarray(todo, dtype=np.int64)
     new_s = patch_scales(k_new, [P.patches[i] for i in todo])
-    scale = P.scale.numpy().copy()  # on the CPU backend .numpy() is a view of P.scale
-    for i, s_ in zip(todo, new_s):
-        scale[P._voff_np[i] : P._voff_np[i + 1]] = s_
-    Q.scale = wp.array(scale, dtype=wp.float64, device=dev)
+    Q.scale = _scales_with(P, todo, new_s)
     csr = _csr_arrays(k_new, dev)
-    starts = np.array([c[0] for c in P.chunks])
-    chunk_of = np.searchsorted(starts, P._voff_np[todo], side="right") - 1
+    chunk_of = _chunk_of(P, todo)
     i32 = dict(dtype=wp.int32, device=dev)
     for c in np.unique(chunk_of):
         sel = np.flatnonzero(chunk_of == c)
         T = todo[sel]
         sizes = np.array([P.patches[i].size for i in T])
         voff = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
-        row0, rows, arr = Q.chunks[c]
-        arr = wp.clone(arr)  # copy-on-write: P keeps its factors
-        Q.chunks[c] = (row0, rows, arr)
         factor_patch_set(dev, wp.array(np.concatenate([P.patches[i] for i in T]).astype(np.int32), **i32),
                          wp.array(np.concatenate([new_s[q] for q in sel]), dtype=wp.float64, device=dev),
                          wp.array(np.repeat(np.arange(T.size), sizes).astype(np.int32), **i32),
                          wp.array(voff.astype(np.int32), **i32), wp.array(P._moff_np[T].astype(np.int32), **i32),
-                         voff, 0, int(T.size), csr, arr, names=T)
+                         voff, 0, int(T.size), csr, _cloned_chunk(Q, c),
+                         label=lambda b, T=T: f"patch {int(T[b])} of K")
+
+
+def _scales_with(P: SchwarzDevice, todo, scales):
+    """P's patch-row scales with those of the patches ``todo`` replaced by ``scales`` (a new device array)."""
+    import warp as wp
+
+    s = P.scale.numpy().copy()  # on the CPU backend .numpy() is a view of P.scale
+    for i, s_ in zip(todo, scales):
+        s[P._voff_np[i] : P._voff_np[i + 1]] = s_
+    return wp.array(s, dtype=wp.float64, device=P.device)
+
+
+def _chunk_of(P: SchwarzDevice, todo) -> np.ndarray:
+    """The chunk that holds each patch of ``todo``."""
+    starts = np.array([c[0] for c in P.chunks])
+    return np.searchsorted(starts, P._voff_np[np.asarray(todo, dtype=np.int64)], side="right") - 1
+
+
+def _cloned_chunk(Q: SchwarzDevice, c: int):
+    """Replace Q's chunk c by a copy and return it (copy-on-write: the preconditioner Q was copied from keeps
+    its factors)."""
+    import warp as wp
+
+    row0, rows, arr = Q.chunks[c]
+    arr = wp.clone(arr)
+    Q.chunks[c] = (row0, rows, arr)
+    return arr
 
 
 def coarse_inverse_update_device(P: SchwarzDevice, kc_new: sp.spmatrix):
