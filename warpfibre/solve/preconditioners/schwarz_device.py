@@ -355,6 +355,18 @@ def harmonic_extension_on_device(device, k: sp.csr_matrix, order: np.ndarray, bo
     return rows_all[keep], cols_all[keep], x[keep]
 
 
+def _apply_factor_split(row0: int, rows: int, q: int, idx, scale, row_patch, voff, moff, M: wp.array,
+                        rp: wp.array, tp: wp.array, out: wp.array, device) -> None:
+    """out[idx] += S Mᵀ (M rp) on the rows row0 … row0 + rows − 1 of a packed-factor patch set (rp already
+    gathered and scaled), each row's sums split over q threads (:data:`patch_lower_split`, then
+    :data:`patch_upper_split`; tp is zeroed here)."""
+    K = _kernels()
+    tp[row0 : row0 + rows].zero_()
+    wp.launch(K.patch_lower_split, dim=rows * q, inputs=[row0, q, row_patch, voff, moff, M, rp, tp], device=device)
+    wp.launch(K.patch_upper_split, dim=rows * q, inputs=[row0, q, idx, scale, row_patch, voff, moff, M, tp, out],
+              device=device)
+
+
 class SchwarzDevice(Preconditioner):
     """Two-level additive Schwarz (GDSW or GenEO coarse space) applied by Warp kernels on ``device``.
 
@@ -508,7 +520,7 @@ class SchwarzDevice(Preconditioner):
         self.on_device = self.coarse_on_device
         is_cpu = wp.get_device(device).is_cpu
         self.lanes = 1 if is_cpu else 32
-        self.nsplit = 1 if is_cpu else max(1, min(64, (1 << 18) // max(1, self.nc)))
+        self.nsplit = 1 if is_cpu else max(1, min(64, (1 << 18) // max(1, self.nc)))  # threads per coarse row
         self.split_chunk = -(-max(1, self.nc) // self.nsplit)
         self.row_split = 1  # threads per patch row in the factor apply (>1: split sums, for large patches)
         # Φ's rows: one thread each while short (GDSW: ≈ 12 entries), a group of lanes when long (GenEO: ≈ 155)
@@ -567,39 +579,37 @@ class SchwarzDevice(Preconditioner):
         positive semi-definite whatever the rounding (a float32 dense inverse would not be)."""
         dev = self.device
         n = self.nc
-        i32 = dict(dtype=wp.int32, device=dev)
-        self.c_voff = wp.array(np.array([0, n], dtype=np.int32), **i32)
-        self.c_moff = wp.zeros(1, **i32)
-        self.c_row = wp.zeros(n, **i32)
-        self.c_idx = wp.array(np.arange(n, dtype=np.int32), **i32)
+        self.c_idx, self.c_row, self.c_voff, self.c_scale = self._coarse_patch_set(kc)
+        self.c_moff = wp.zeros(1, dtype=wp.int32, device=dev)
         if self.factor_on == "device":
-            s = inverse_sqrt_diagonal(kc.diagonal(), "coarse matrix")
             packed = wp.zeros(n * (n + 1), dtype=wp.float32, device=dev)
-            factor_patch_set(dev, self.c_idx, wp.array(s, dtype=wp.float64, device=dev), self.c_row, self.c_voff,
-                             self.c_moff, np.array([0, n]), 0, 1, _csr_arrays(kc, dev), packed,
-                             label=lambda _: "the coarse matrix")
+            factor_patch_set(dev, self.c_idx, self.c_scale, self.c_row, self.c_voff, self.c_moff, np.array([0, n]),
+                             0, 1, _csr_arrays(kc, dev), packed, label=lambda _: "the coarse matrix")
         else:
-            blocks, S = patch_blocks(kc, [np.arange(n)], "cholesky")
+            blocks, _ = patch_blocks(kc, [np.arange(n)], "cholesky")
             packed = wp.array(blocks[0].astype(np.float32), dtype=wp.float32, device=dev)
-            s = S[0]
         self.c_factor = packed
-        self.c_scale = wp.array(s, dtype=wp.float64, device=dev)
         self.c_rp = wp.zeros(n, dtype=wp.float64, device=dev)
         self.c_tp = wp.zeros(n, dtype=wp.float64, device=dev)
-        self.c_split = 1 if wp.get_device(dev).is_cpu else max(1, min(64, (1 << 18) // max(1, n)))
         self.cinv, self._cinv_host = None, None
         self.coarse_form = "cholesky"
         self.coarse_on_device, self.coarse_solve = True, None
 
+    def _coarse_patch_set(self, kc: sp.csr_matrix) -> tuple[wp.array, wp.array, wp.array, wp.array]:
+        """K_c as a one-patch set on the device, for the patch kernels: (its rows 0 … n_c − 1, row → patch 0,
+        patch offsets [0, n_c], scales diag(K_c)^-½; a non-positive diagonal → mechanism)."""
+        dev, n = self.device, self.nc
+        i32 = dict(dtype=wp.int32, device=dev)
+        s = inverse_sqrt_diagonal(kc.diagonal(), "coarse matrix")
+        return (wp.array(np.arange(n, dtype=np.int32), **i32), wp.zeros(n, **i32),
+                wp.array(np.array([0, n], dtype=np.int32), **i32), wp.array(s, dtype=wp.float64, device=dev))
+
     def set_coarse_inverse(self, kc: sp.spmatrix, cinv: np.ndarray) -> None:
         """Use the dense (n_c, n_c) float64 ``cinv`` = K_c⁻¹ of ``kc`` on the device (a host copy is kept for
         low-rank updates, :func:`~.update.updated_schwarz`)."""
-        self.kc = kc
-        self._cinv_host = np.ascontiguousarray(cinv, dtype=np.float64)
-        self.cinv = wp.array(self._cinv_host.ravel(), dtype=wp.float64, device=self.device)
-        self.coarse_on_device, self.coarse_solve = True, None
-        self.coarse_form = "dense"
-        self.on_device = True
+        host = np.ascontiguousarray(cinv, dtype=np.float64)
+        self.set_coarse_inverse_device(kc, wp.array(host.ravel(), dtype=wp.float64, device=self.device))
+        self._cinv_host = host
 
     def set_coarse_inverse_device(self, kc: sp.spmatrix, cinv: wp.array) -> None:
         """Use ``cinv`` (a device array of n_c² float64, K_c⁻¹ of ``kc``, row-major) as the coarse inverse."""
@@ -626,11 +636,9 @@ class SchwarzDevice(Preconditioner):
         if n * n >= 2**31:
             raise InputError(f"schwarz_device: a dense coarse inverse of n_c = {n} exceeds int32 indexing; lower "
                              "coarse_dense_max")
-        i32 = dict(dtype=wp.int32, device=dev)
-        s_d = wp.array(inverse_sqrt_diagonal(kc.diagonal(), "coarse matrix"), dtype=wp.float64, device=dev)
-        M, _ = inverse_factors_on_device(dev, wp.array(np.arange(n, dtype=np.int32), **i32), s_d, wp.zeros(n, **i32),
-                                         wp.array(np.array([0, n], dtype=np.int32), **i32), np.array([0, n]), 0, 1,
-                                         _csr_arrays(kc, dev), label=lambda _: "the coarse matrix")
+        idx, row, voff, s_d = self._coarse_patch_set(kc)
+        M, _ = inverse_factors_on_device(dev, idx, s_d, row, voff, np.array([0, n]), 0, 1, _csr_arrays(kc, dev),
+                                         label=lambda _: "the coarse matrix")
         C = wp.empty(n * n, dtype=wp.float64, device=dev)
         wp.launch(_kernels().gram_lower, dim=(n, n), inputs=[n, s_d, M, C], device=dev)
         return C
@@ -645,12 +653,8 @@ class SchwarzDevice(Preconditioner):
                 wp.launch(K.patch_apply, dim=rows, inputs=[row0, self.idx, self.scale, self.row_patch, self.voff,
                                                            self.moff, B, self.rp, z], device=dev)
             elif self.row_split > 1:
-                q = self.row_split
-                self.tp[row0 : row0 + rows].zero_()
-                wp.launch(K.patch_lower_split, dim=rows * q, inputs=[row0, q, self.row_patch, self.voff, self.moff, B,
-                                                                     self.rp, self.tp], device=dev)
-                wp.launch(K.patch_upper_split, dim=rows * q, inputs=[row0, q, self.idx, self.scale, self.row_patch,
-                                                                     self.voff, self.moff, B, self.tp, z], device=dev)
+                _apply_factor_split(row0, rows, self.row_split, self.idx, self.scale, self.row_patch, self.voff,
+                                    self.moff, B, self.rp, self.tp, z, dev)
             else:
                 wp.launch(K.patch_lower, dim=rows, inputs=[row0, self.row_patch, self.voff, self.moff, B, self.rp,
                                                            self.tp], device=dev)
@@ -662,15 +666,10 @@ class SchwarzDevice(Preconditioner):
         wp.launch(K.csr_rows_lanes, dim=self.nc * self.lanes,
                   inputs=[self.phit_ptr, self.phit_col, self.phit_val, r, self.lanes, self.rc], device=dev)
         if self.coarse_form == "cholesky":  # yc = S Mᵀ M S rc, the coarse level as one more (float32) patch
-            q = self.c_split
             wp.launch(K.patch_gather, dim=self.nc, inputs=[self.c_idx, self.c_scale, self.rc, self.c_rp], device=dev)
-            self.c_tp.zero_()
-            wp.launch(K.patch_lower_split, dim=self.nc * q, inputs=[0, q, self.c_row, self.c_voff, self.c_moff,
-                                                                    self.c_factor, self.c_rp, self.c_tp], device=dev)
             self.yc.zero_()
-            wp.launch(K.patch_upper_split, dim=self.nc * q,
-                      inputs=[0, q, self.c_idx, self.c_scale, self.c_row, self.c_voff, self.c_moff, self.c_factor,
-                              self.c_tp, self.yc], device=dev)
+            _apply_factor_split(0, self.nc, self.nsplit, self.c_idx, self.c_scale, self.c_row, self.c_voff,
+                                self.c_moff, self.c_factor, self.c_rp, self.c_tp, self.yc, dev)
         elif self.coarse_on_device:
             self.yc.zero_()
             wp.launch(K.dense_symv_split, dim=(self.nsplit, self.nc),
