@@ -236,7 +236,7 @@ def main():
     ap.add_argument("--parts", nargs="+", default=["sizes", "tolerance", "precision", "elements"])
     ap.add_argument("--device-schwarz", action="store_true", help="also time schwarz_device on a CPU device")
     ap.add_argument("--only", nargs="+", help="preconditioner kinds to time (default: all)")
-    ap.add_argument("--only-options", nargs="+", help="and only variants with these options, e.g. factor_on=device")
+    ap.add_argument("--only-options", nargs="+", help="only variants with these options, e.g. factor_on=device")
     args = ap.parse_args()
     # on CUDA the device Schwarz first (its apply runs in Warp kernels, CUDA-graph captured); host Schwarz
     # copies r and z over the bus every iteration
@@ -247,9 +247,9 @@ def main():
         ("schwarz", {}), ("amg", {}), ("block_jacobi", {})]
     if args.only:  # e.g. --only schwarz_device: just those kinds
         args.preconditioners = [(p, o) for p, o in args.preconditioners if p in args.only]
-        if args.only_options:
-            args.preconditioners = [(p, o) for p, o in args.preconditioners
-                                    if all(o.get(a) == b for a, b in (kv.split("=", 1) for kv in args.only_options))]
+    if args.only_options:  # e.g. --only-options factor_on=device: just the variants with those options
+        want = [kv.split("=", 1) for kv in args.only_options]
+        args.preconditioners = [(p, o) for p, o in args.preconditioners if all(o.get(a) == b for a, b in want)]
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     meta = {"device": args.device, "cpu": cpu_model(), "repeat": args.repeat, "cholmod": HAVE_CHOLMOD}

@@ -322,8 +322,6 @@ def test_float32_coarse_factor(refs, factor_on):
 def test_device_coarse_inverse_detects_a_singular_coarse_matrix(refs, pre):
     """The device Cholesky of K_c reports a (numerically) singular coarse matrix as a mechanism, as LAPACK's
     does, instead of returning a garbage inverse."""
-    import scipy.sparse as sp
-
     from warpfibre.errors import NetworkCannotBearShear
 
     P = pre("voronoi_lb1e-3")
