@@ -70,9 +70,9 @@ DEVICE_ENV = "WARPFIBRE_DEVICE"  # set per worker by ``workers="gpu"``
 def _new_cache(which: str):
     """A realisation's SymbolicCache (direct) or PreconditionerCache (PCG); imported only when one is made."""
     if which == "symbolic":
-        from .solve.direct import SymbolicCache
+        from .solve.factor import FactorCache
 
-        return SymbolicCache()
+        return FactorCache()
     from .solve.preconditioners.update import PreconditionerCache
 
     return PreconditionerCache()
@@ -85,7 +85,7 @@ class _RealisationCache:
     seed: int
     networks: dict = field(default_factory=dict)
     bases: dict = field(default_factory=dict)
-    symbolic: object = field(default_factory=lambda: _new_cache("symbolic"))  # direct: one analysis per pattern
+    symbolic: object = field(default_factory=lambda: _new_cache("symbolic"))  # direct: FactorCache, one plan per pattern
     precond: object = field(default_factory=lambda: _new_cache("precond"))  # PCG: P updated across μ_i, κ_i
     full: bool = False  # hooks: keep segment energies and displacements of every solve (base included)
 
@@ -190,7 +190,7 @@ def _solve(net, mu: float, kappa: float, cfg: dict, outputs: tuple[str, ...], sy
     if method == "pcg" and s.get("rtol") is not None:
         opts["rtol"] = s["rtol"]
     if method == "direct" and symbolic is not None:
-        opts["symbolic"] = symbolic
+        opts["factor_cache"] = symbolic
     if method == "pcg" and precond is not None and "precond" not in opts:
         opts["precond_cache"] = precond
     return solve_model(model, cfg["loading"]["gamma"], solver=method, device=device, precision=s["precision"],

@@ -16,7 +16,7 @@ from ..errors import InputError
 from ..geometry.network import Network
 from ..model.beam import BeamOptions
 from ..model.network_model import NetworkModel, build_model
-from .direct import assemble_load, assemble_stiffness, check_mechanism, factorize, solve_direct
+from .direct import assemble_stiffness, check_mechanism
 from .operator import StiffnessOperator, resolve_device
 from .results import EnergyBreakdown, ShearResult, affine_modulus, stress_modulus, wall_modulus
 
@@ -76,17 +76,14 @@ def solve_model(
     elif solver == "direct":
         if precision != "float64":
             raise InputError(f"precision={precision!r}: the direct solver works in float64 only")
-        ke = op.element_matrices()
-        k = assemble_stiffness(model, ke)
-        f = assemble_load(model, ke, gamma)
-        coords = model.dof_coordinates()
-        if model.joints == "hinged" and "factor" not in solver_options:
-            check_mechanism(k, coords=coords)
-        symbolic = solver_options.pop("symbolic", None)
-        factor = solver_options.pop("factor", None) or factorize(
-            k, solver_options.pop("method", "auto"), coords=coords, symbolic=symbolic
-        )
-        w, info = solve_direct(k, f, factor=factor, refine=solver_options.pop("refine", 2))
+        from .factor import DIRECT_RTOL, solve_factored
+
+        if model.joints == "hinged" and not solver_options.pop("skip_mechanism_check", False):
+            check_mechanism(assemble_stiffness(model, op.element_matrices()), coords=model.dof_coordinates())
+        solver_options.pop("symbolic", None)  # superseded by factor_cache (kept for old scenes)
+        w, info = solve_factored(
+            op, gamma, method=solver_options.pop("method", "auto"), cache=solver_options.pop("factor_cache", None),
+            rtol=solver_options.pop("rtol", DIRECT_RTOL), x0=solver_options.pop("x0", None))
         if solver_options:
             raise InputError(f"unknown direct solver options: {sorted(solver_options)}")
     else:
@@ -182,8 +179,10 @@ def shear(
     periodic network is cut at y = 0, H) or ``"lees_edwards"`` (fully periodic).
     joints: ``"welded"`` or ``"hinged"`` (base cross-links of Mikado networks).
     element / elements_per_segment / shear_ratio: see :class:`BeamOptions`.
-    solver: ``"direct"`` (SuperLU, CHOLMOD if installed), ``"pcg"``
-    (matrix-free preconditioned CG on Warp) or ``"auto"``.
+    solver: ``"direct"`` (float64 matrix-free CG preconditioned by a sparse factor of K:
+    cuDSS on CUDA when installed, CHOLMOD if installed, else SuperLU; see
+    :mod:`warpfibre.solve.factor`), ``"pcg"`` (matrix-free CG with a Schwarz or
+    other preconditioner) or ``"auto"``.
     device: ``"cpu"``, ``"cuda"``, ``"cuda:N"`` or ``"auto"``; precision:
     ``"float64"`` or ``"float32"`` (PCG only).
     outputs: which per-segment / per-node fields to keep (energies and moduli
@@ -192,9 +191,10 @@ def shear(
     solver_options: passed to the solver (e.g. ``rtol``, ``preconditioner``
     for PCG, ``precond_cache`` (a
     :class:`~warpfibre.solve.preconditioners.update.PreconditionerCache`: one
-    preconditioner per sparsity pattern, updated across a sweep); ``method``,
-    ``refine``, ``symbolic`` (a
-    :class:`~warpfibre.solve.direct.SymbolicCache`) for direct).
+    preconditioner per sparsity pattern, updated across a sweep); ``method``
+    (``auto``, ``cudss``, ``cholmod``, ``superlu``), ``rtol``, ``x0`` and
+    ``factor_cache`` (a :class:`~warpfibre.solve.factor.FactorCache`: one plan per
+    pattern, the factor reused across a sweep while that pays) for direct).
     """
     beam = BeamOptions(element=element, elements_per_segment=elements_per_segment, shear_ratio=shear_ratio)
     model = build_model(network, mu, kappa, boundary=boundary, joints=joints, beam=beam, prune_floating=prune_floating)

@@ -1,0 +1,319 @@
+"""The direct-solve engine on one GPU: cuDSS factor + Warp-K·u CG, against host factors (not a test).
+
+    python studies/bench_gpu_direct.py --device cuda:0 --out DIR              # paper-scale Voronoi + Mikado
+    python studies/bench_gpu_direct.py --device cpu --small --out DIR         # quick CPU check of the script
+
+Cases: ``build_case`` of studies/bench_gpu_schwarz.py (Voronoi 5·10⁴ seeds, μ_i/μ = 1e3, κ_i/κ = 1e11;
+Mikado W = 8.3 L, κ_i/κ = 1e13; inclusion at π/4). For each case and each variant of the factor
+(cuDSS float64, cuDSS float32, host CHOLMOD/SuperLU) the phases of a *fresh* solve are timed
+separately — pattern (CSR pattern + gather map, built on the device), assembly (element matrices
++ gather), analysis (cuDSS reordering + symbolic), numeric factorisation, CG solve, response
+(energies) — then two *sweep steps* (μ_i ×2 on the same pattern: re-factor, and reuse of the
+stale factor). Every energy is compared with an extended-precision referee: the host SuperLU
+solve refined with np.longdouble residuals until Π stops changing. ``--curve`` adds the fresh
+cuDSS solve against DOF count (Voronoi, 1e4 … 3e6 DOF). Median of ``--repeat`` runs for the
+fresh and sweep rows; the first (cold: kernel load, cuDSS handle) is reported apart. Results are
+written after every row to DIR/bench_gpu_direct.json and .md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+import traceback
+from pathlib import Path
+
+import numpy as np
+
+from _bench import cpu_model, fmt
+
+GAMMA = 1e-5
+
+
+def log(*a):
+    print(*a, flush=True)
+
+
+def referee(k, f, coords):
+    """(Π*, x*) of the float64-assembled K: SuperLU-ND, refined with longdouble residuals (≤ 8 steps)."""
+    from warpfibre.solve.direct import factorize
+
+    fac = factorize(k.tocsc(), "superlu", coords=coords)
+    kl, fl = k.astype(np.longdouble), f.astype(np.longdouble)
+    x = fac.solve(f).astype(np.longdouble)
+    pis = []
+    for _ in range(8):
+        r = fl - kl @ x
+        pis.append(0.5 * float(x @ (kl @ x)) - float(fl @ x))
+        if len(pis) > 1 and abs(pis[-1] - pis[-2]) <= 1e-17 * abs(pis[-1]):
+            break
+        x = x + fac.solve(np.asarray(r, dtype=np.float64)).astype(np.longdouble)
+    return pis[-1], x, pis
+
+
+def potential_ld(kl, fl, w) -> float:
+    w = np.asarray(w, dtype=np.longdouble)
+    return float(0.5 * (w @ (kl @ w)) - fl @ w)
+
+
+def sync(device):
+    import warp as wp
+
+    wp.synchronize_device(device)
+
+
+def fresh_solve(model, device, method, precision, gamma=GAMMA):
+    """One fresh direct solve (new cache), phases timed; returns (row, w, H)."""
+    from warpfibre.solve.factor import FactorCache, solve_factored
+    from warpfibre.solve.operator import StiffnessOperator
+
+    t0 = time.perf_counter()
+    op = StiffnessOperator(model, device=device)
+    sync(device)
+    t_up = time.perf_counter() - t0
+    cache = FactorCache(policy="always", max_patterns=1)
+    w, info = solve_factored(op, gamma, method=method, cache=cache, precision=precision)
+    t = time.perf_counter()
+    forces, energy = op.response(op.asarray(w), gamma)
+    H = float(energy.sum())
+    t_resp = time.perf_counter() - t
+    total = time.perf_counter() - t0
+    fi = info["factor"]
+    row = dict(upload_s=t_up, pattern_s=fi.get("pattern_seconds"), assembly_s=fi.get("assembly_seconds"),
+               analysis_s=fi.get("analysis_seconds"), factor_s=fi.get("factor_seconds"),
+               cg_s=info["solve_seconds"], response_s=t_resp, total_s=total, iterations=info["iterations"],
+               backend=fi["backend"], nnz=fi["nnz"], status=info["status"])
+    mem = getattr(cache._last.factor, "memory", lambda: {})()
+    row.update(mem)
+    return row, w, H, cache, op
+
+
+def sweep_steps(model_next, device, method, precision, cache, gamma=GAMMA):
+    """μ_i changed, same pattern: (re-factor row, stale-factor row)."""
+    from warpfibre.solve.factor import solve_factored
+    from warpfibre.solve.operator import StiffnessOperator
+
+    rows = []
+    for policy in ("always", "never"):
+        cache.policy = policy
+        t0 = time.perf_counter()
+        op = StiffnessOperator(model_next, device=device)
+        w, info = solve_factored(op, gamma, method=method, cache=cache, precision=precision)
+        H = float(op.response(op.asarray(w), gamma)[1].sum())
+        fi = info["factor"]
+        rows.append(dict(step=("refactor" if policy == "always" else "stale factor"), total_s=time.perf_counter() - t0,
+                         assembly_s=fi.get("assembly_seconds"), factor_s=fi.get("factor_seconds") if fi["fresh_factor"] else 0.0,
+                         cg_s=info["solve_seconds"], iterations=info["iterations"], H=H, w=w))
+    return rows
+
+
+def run_case(name, args, results, write):
+    from warpfibre.model import build_model
+    from warpfibre.solve.direct import assemble_load, assemble_stiffness
+    from warpfibre.solve.operator import StiffnessOperator
+
+    comp, mu, kappa, cinfo = build_case(name, args.small)
+    model = build_model(comp, mu, kappa)
+    cinfo.update(n_dof=model.n_dof, n_segments=model.n_segments)
+    log(f"[{name}] {cinfo}")
+    rec = dict(cinfo, variants=[], sweep=[])
+    results.append(rec)
+    # referee on the host (float64 K, longdouble refinement)
+    op_cpu = StiffnessOperator(model, device="cpu")
+    ke = op_cpu.element_matrices()
+    k = assemble_stiffness(model, ke).tocsr()
+    f = assemble_load(model, ke, GAMMA)
+    t = time.perf_counter()
+    pi_ref, x_ref, pis = referee(k, f, model.dof_coordinates())
+    kl, fl = k.astype(np.longdouble), f.astype(np.longdouble)
+    H_ref = float(op_cpu.response(op_cpu.asarray(np.asarray(x_ref, dtype=np.float64)), GAMMA)[1].sum())
+    rec["referee"] = dict(pi=pi_ref, H=H_ref, refinement_pis=pis, seconds=time.perf_counter() - t)
+    log(f"[{name}] referee Π={pi_ref:.15g} H={H_ref:.15g} ({len(pis)} steps, {rec['referee']['seconds']:.1f} s)")
+    write()
+    variants = [("cudss-float64", "cudss", "float64"), ("cudss-float32", "cudss", "float32")]
+    if not args.device.startswith("cuda"):
+        variants = []
+    variants += [("host-" + m, m, "float64") for m in args.host_methods.split(",") if m]
+    for label, method, precision in variants:
+        try:
+            rows = []
+            for rep in range(args.repeat + 1):
+                row, w, H, cache, op = fresh_solve(model, args.device if method == "cudss" else "cpu", method, precision)
+                rows.append(row)
+                log(f"[{name}] {label} fresh run {rep}: " + json.dumps({k_: v for k_, v in row.items()}, default=str))
+            cold, warm = rows[0], rows[1:] or rows
+            med = {k_: (float(np.median([r[k_] for r in warm])) if isinstance(warm[0][k_], float) else warm[0][k_])
+                   for k_ in warm[0]}
+            pi_w = potential_ld(kl, fl, w)
+            med.update(variant=label, cold_total_s=cold["total_s"], pi_gap_over_H=(pi_w - pi_ref) / H_ref,
+                       H_rel_err=(H - H_ref) / H_ref)
+            rec["variants"].append(med)
+            log(f"[{name}] {label}: " + json.dumps(med, default=str))
+            write()
+            # sweep steps: inclusion stiffness μ_i × 2 (κ_i unchanged): same pattern
+            model2 = build_model(scaled_inclusion(comp, 2.0), mu, kappa)
+            # referee of the next point
+            op2c = StiffnessOperator(model2, device="cpu")
+            ke2 = op2c.element_matrices()
+            k2 = assemble_stiffness(model2, ke2).tocsr()
+            f2 = assemble_load(model2, ke2, GAMMA)
+            pi2, x2, _ = referee(k2, f2, model2.dof_coordinates())
+            H2 = float(op2c.response(op2c.asarray(np.asarray(x2, dtype=np.float64)), GAMMA)[1].sum())
+            k2l, f2l = k2.astype(np.longdouble), f2.astype(np.longdouble)
+            for srow in sweep_steps(model2, args.device if method == "cudss" else "cpu", method, precision, cache):
+                wv = srow.pop("w")
+                srow.update(variant=label, pi_gap_over_H=(potential_ld(k2l, f2l, wv) - pi2) / H2,
+                            H_rel_err=(srow.pop("H") - H2) / H2)
+                rec["sweep"].append(srow)
+                log(f"[{name}] {label} sweep: " + json.dumps(srow, default=str))
+            write()
+        except Exception as e:
+            rec["variants"].append({"variant": label, "error": f"{type(e).__name__}: {str(e)[:400]}",
+                                    "traceback": traceback.format_exc()[-2000:]})
+            log(f"[{name}] {label} failed: {traceback.format_exc()[-2000:]}")
+            write()
+
+
+def build_case(name: str, small: bool, seed: int = 1):
+    """(composite, μ, κ, info) of the paper-scale case ``name`` (as studies/bench_gpu_schwarz.py) or its small one."""
+    from warpfibre.geometry import mikado, n_fibres_for, network_stats, voronoi
+
+    t = time.perf_counter()
+    if name == "voronoi":
+        base = voronoi(n_seeds=2_000 if small else 50_000, width=1.0, seed=seed)
+        lc = network_stats(base).l_c
+        lbr, k_ratio, li = 1e-3, 1e11, min(170.0 * lc, 0.45 * base.width)
+    elif name == "mikado":
+        wl = 2.2 if small else 8.3
+        base = mikado(n_fibres_for(43.5, wl), length=1.0, width=wl, seed=seed)
+        lc = network_stats(base).l_c
+        lbr, k_ratio, li = 1e-4, 1e13, min(180.0 * lc, 0.45 * base.width)
+    else:
+        raise SystemExit(f"--cases: unknown case {name!r} (voronoi, mikado)")
+    mu, mu_i = 1.0, 1e3
+    kappa = mu * (lbr * lc) ** 2
+    comp = base.with_inclusion(length=li, angle=np.pi / 4, mu=mu_i, kappa=k_ratio * kappa)
+    info = dict(case=name, l_c=lc, W_over_lc=base.width / lc, L_i_over_lc=li / lc, kappa_i_over_kappa=k_ratio,
+                mu_i_over_mu=mu_i, lb_over_lc=lbr, build_seconds=time.perf_counter() - t)
+    return comp, mu, kappa, info
+
+
+def scaled_inclusion(comp, factor: float):
+    """``comp`` with the inclusion's EA and EI multiplied by ``factor``: the next point of a μ_i sweep (same pattern)."""
+    import dataclasses
+
+    return dataclasses.replace(comp, mu=comp.mu * factor, kappa=comp.kappa * factor)  # NaN (base) stays NaN
+
+
+def curve(args, results, write):
+    """Fresh cuDSS float64 solve vs DOF count (Voronoi composites)."""
+    from warpfibre.geometry import network_stats, voronoi
+    from warpfibre.model import build_model
+
+    rec = {"case": "curve", "rows": []}
+    results.append(rec)
+    for n_seeds in [int(s) for s in args.curve.split(",")]:
+        try:
+            base = voronoi(n_seeds=n_seeds, width=1.0, seed=1)
+            lc = network_stats(base).l_c
+            kappa = (1e-3 * lc) ** 2
+            comp = base.with_inclusion(length=min(170 * lc, 0.45), angle=np.pi / 4, mu=1e3, kappa=1e11 * kappa)
+            model = build_model(comp, 1.0, kappa)
+            rows = []
+            for rep in range(2):
+                row, w, H, cache, op = fresh_solve(model, args.device, "cudss", "float64")
+                rows.append(row)
+            step = sweep_steps(model, args.device, "cudss", "float64", cache)[0]
+            step.pop("w")
+            row = dict(rows[-1], n_seeds=n_seeds, n_dof=model.n_dof, cold_total_s=rows[0]["total_s"],
+                       sweep_refactor_total_s=step["total_s"], H=H)
+            rec["rows"].append(row)
+            log(f"[curve] {json.dumps(row, default=str)}")
+        except Exception as e:
+            rec["rows"].append({"n_seeds": n_seeds, "error": f"{type(e).__name__}: {str(e)[:300]}",
+                                "traceback": traceback.format_exc()[-1500:]})
+            log(f"[curve] {n_seeds} failed: {traceback.format_exc()[-1500:]}")
+        write()
+
+
+def to_markdown(meta, results) -> str:
+    lines = [f"# bench_gpu_direct — {meta['device_name']} (host {meta['cpu']})", ""]
+    for rec in results:
+        if rec.get("case") == "curve":
+            lines += ["## fresh cuDSS solve vs size", "", "| DOF | nnz(K) | pattern | assembly | analysis | factor | CG | total | sweep step | its |",
+                      "|---|---|---|---|---|---|---|---|---|---|"]
+            for r in rec["rows"]:
+                if "error" in r:
+                    lines.append(f"| {r.get('n_seeds')} seeds | error: {r['error'][:80]} |")
+                    continue
+                lines.append("| " + " | ".join(fmt(r.get(k)) for k in ("n_dof", "nnz", "pattern_s", "assembly_s", "analysis_s",
+                                                                      "factor_s", "cg_s", "total_s",
+                                                                      "sweep_refactor_total_s", "iterations")) + " |")
+            continue
+        if "error" in rec and "variants" not in rec:
+            lines += [f"## {rec.get('case')}: error {rec['error']}", ""]
+            continue
+        lines += [f"## {rec['case']} ({rec.get('n_dof')} DOF)", "",
+                  "| variant | pattern | assembly | analysis | factor | CG | its | response | total (median) | cold | "
+                  "(Π−Π*)/H | ΔH/H | GPU mem |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+        for v in rec["variants"]:
+            if "error" in v:
+                lines.append(f"| {v['variant']} | error: {v['error'][:120]} |")
+                continue
+            lines.append("| " + " | ".join([v["variant"]] + [fmt(v.get(k)) for k in (
+                "pattern_s", "assembly_s", "analysis_s", "factor_s", "cg_s", "iterations", "response_s", "total_s",
+                "cold_total_s", "pi_gap_over_H", "H_rel_err")] + [fmt(v.get("device_bytes_peak"))]) + " |")
+        lines += ["", "| sweep step (μ_i ×2) | variant | assembly | factor | CG | its | total | (Π−Π*)/H |",
+                  "|---|---|---|---|---|---|---|---|"]
+        for s in rec.get("sweep", []):
+            lines.append("| " + " | ".join([s["step"], s["variant"]] + [fmt(s.get(k)) for k in (
+                "assembly_s", "factor_s", "cg_s", "iterations", "total_s", "pi_gap_over_H")]) + " |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--device", default="cuda:0")
+    p.add_argument("--cases", default="voronoi,mikado")
+    p.add_argument("--small", action="store_true")
+    p.add_argument("--repeat", type=int, default=3)
+    p.add_argument("--host-methods", default="superlu", help="comma-separated host factors to time (cholmod, superlu)")
+    p.add_argument("--curve", default="", help="comma-separated Voronoi seed counts for the size curve (e.g. 1700,17000,170000)")
+    p.add_argument("--out", default="bench_gpu_direct")
+    args = p.parse_args(argv)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    from warpfibre.solve.operator import init_warp
+
+    init_warp()
+    import warp as wp
+
+    dev_name = wp.get_device(args.device).name if args.device.startswith("cuda") else cpu_model()
+    meta = dict(device=args.device, device_name=dev_name, cpu=cpu_model(), argv=sys.argv[1:], warp=wp.config.version)
+    results: list = []
+
+    def write():
+        (out / "bench_gpu_direct.json").write_text(json.dumps({"meta": meta, "results": results}, indent=1, default=str))
+        try:
+            (out / "bench_gpu_direct.md").write_text(to_markdown(meta, results))
+        except Exception as e:
+            log(f"markdown failed: {e}")
+
+    for case in [c for c in args.cases.split(",") if c]:
+        try:
+            run_case(case, args, results, write)
+        except Exception as e:
+            results.append({"case": case, "error": f"{type(e).__name__}: {e}", "traceback": traceback.format_exc()[-2000:]})
+            log(traceback.format_exc())
+        write()
+    if args.curve:
+        curve(args, results, write)
+        write()
+    log(to_markdown(meta, results))
+
+
+if __name__ == "__main__":
+    main()

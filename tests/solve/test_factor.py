@@ -1,0 +1,224 @@
+"""The direct-solve engine: device-assembled K, a sparse factor as the preconditioner of the Warp CG.
+
+Referee: the float64-assembled K solved by SuperLU and refined with residuals in
+np.longdouble (the iterate too) until Π stops changing; Π(w) − Π* = ½‖w − w*‖²_K
+is the energy error of w. Cases: the hard cases' stiff inclusions (Voronoi,
+Mikado) and their sweeps, where the factor of one point preconditions the next.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from warpfibre.errors import InputError
+from warpfibre.model.network_model import build_model
+from warpfibre.solve.assembly import DevicePattern, StiffnessPattern, pattern_key
+from warpfibre.solve.direct import assemble_load, assemble_stiffness, factorize
+from warpfibre.solve.factor import FactorCache, choose_method, have_cudss, solve_factored
+from warpfibre.solve.operator import StiffnessOperator
+
+GAMMA = 1e-5
+
+
+def _voronoi(n=300, seed=1):
+    from warpfibre.geometry.voronoi import voronoi
+
+    return voronoi(n_seeds=n, width=1.0, seed=seed)
+
+
+def _mikado(seed=2):
+    from warpfibre.geometry.mikado import mikado, n_fibres_for
+
+    return mikado(n_fibres_for(12.0, 2.5), 1.0, 2.5, seed=seed)
+
+
+def _lc(net):
+    return float(net.segment_lengths().mean())
+
+
+def composite(kind: str, mu_i: float, k_ratio: float):
+    """(network, μ, κ) of a stiff-inclusion composite (Voronoi l_b/l_c = 1e-3, Mikado 1e-4)."""
+    if kind == "voronoi":
+        net = _voronoi()
+        kappa = (1e-3 * _lc(net)) ** 2
+        return net.with_inclusion(length=0.6, angle=0.6, mu=mu_i, kappa=k_ratio * kappa), 1.0, kappa
+    net = _mikado()
+    kappa = (1e-4 * _lc(net)) ** 2
+    return net.with_inclusion(length=1.5, angle=0.3, mu=mu_i, kappa=k_ratio * kappa), 1.0, kappa
+
+
+def referee(model):
+    """(Π*, H*) of the float64-assembled K: SuperLU refined with longdouble residuals and iterate."""
+    op = StiffnessOperator(model)
+    ke = op.element_matrices()
+    k = assemble_stiffness(model, ke).tocsr()
+    f = assemble_load(model, ke, GAMMA)
+    fac = factorize(k.tocsc(), "superlu", coords=model.dof_coordinates())
+    kl, fl = k.astype(np.longdouble), f.astype(np.longdouble)
+    x = fac.solve(f).astype(np.longdouble)
+    pis = []
+    for _ in range(10):
+        pis.append(0.5 * (x @ (kl @ x)) - fl @ x)
+        if len(pis) > 1 and abs(pis[-1] - pis[-2]) <= 1e-18 * abs(pis[-1]):
+            break
+        x = x + fac.solve(np.asarray(fl - kl @ x, dtype=np.float64)).astype(np.longdouble)
+    h = float(op.response(op.asarray(np.asarray(x, dtype=np.float64)), GAMMA)[1].sum())
+    return kl, fl, pis[-1], h
+
+
+def energy_error(ref, w) -> float:
+    """(Π(w) − Π*) / H*: the relative energy error of w, evaluated in extended precision."""
+    kl, fl, pi, h = ref
+    w = np.asarray(w, dtype=np.longdouble)
+    return float((0.5 * (w @ (kl @ w)) - fl @ w - pi) / h)
+
+
+def float64_floor(ref) -> float:
+    """1e-8 (the target) plus what float64 residuals can resolve of H: 1e-14·|Π*|/H* (the wall work makes
+    |Π| ≫ H at stiff inclusions: |Π|/H ≈ 3e8 at μ_i/μ = 1e6)."""
+    kl, fl, pi, h = ref
+    return 1e-8 + 1e-14 * abs(float(pi)) / h
+
+
+# ------------------------------------------------------------------ assembly
+@pytest.mark.parametrize("boundary,joints", [("walls", "welded"), ("walls", "hinged"), ("lees_edwards", "welded")])
+def test_device_assembled_k_equals_scipy_assembly(boundary, joints):
+    net = _mikado() if joints == "hinged" else _voronoi()
+    model = build_model(net, 1.0, 1e-6, boundary=boundary, joints=joints)
+    op = StiffnessOperator(model)
+    k_ref = assemble_stiffness(model, op.element_matrices()).tocsr()
+    k_ref.sort_indices()
+    pattern = StiffnessPattern.build(model)
+    values = DevicePattern(pattern, "cpu").assemble(op.geom).numpy()
+    assert np.array_equal(pattern.indptr, k_ref.indptr) and np.array_equal(pattern.indices, k_ref.indices)
+    # the same sums in another order: equal to rounding of the largest entry of each row
+    scale = np.repeat(np.abs(k_ref).max(axis=1).toarray().ravel(), np.diff(k_ref.indptr))
+    assert np.all(np.abs(values - k_ref.data) <= 1e-14 * scale)
+    k = pattern.to_scipy(values)
+    assert abs(k - k.T).max() == 0.0  # symmetric bit for bit: the gather sums (i, j) and (j, i) alike
+
+
+def test_pattern_key_tells_patterns_apart():
+    comp, mu, kappa = composite("voronoi", 1e3, 1e8)
+    a = build_model(comp, mu, kappa)
+    b = build_model(dataclasses.replace(comp, mu=comp.mu * 7.0), mu, kappa)  # other values, same pattern
+    c = build_model(_voronoi().with_inclusion(length=0.6, angle=1.2, mu=1e3, kappa=1.0), mu, kappa)
+    assert pattern_key(a) == pattern_key(b) != pattern_key(c)
+
+
+# ------------------------------------------------------------ fresh factors
+@pytest.mark.parametrize("kind,mu_i,k_ratio", [("voronoi", 1e3, 1e11), ("voronoi", 1e6, 1e13),
+                                               ("mikado", 1e3, 1e13)])
+def test_fresh_factor_solve_is_referee_accurate(kind, mu_i, k_ratio):
+    """Energy within 1e-8 of the referee (at μ_i/μ = 1e6, κ_i/κ = 1e13, H/|Π| ≈ 3e-9: float64 Π resolves ~1e-7·H)."""
+    comp, mu, kappa = composite(kind, mu_i, k_ratio)
+    model = build_model(comp, mu, kappa)
+    ref = referee(model)
+    w, info = solve_factored(StiffnessOperator(model), GAMMA, method="superlu")
+    assert info["status"] == "converged" and info["iterations"] <= 4, info["iterations"]
+    assert abs(energy_error(ref, w)) <= 1e-8
+    assert info["factor"]["fresh_factor"] and info["method"] == "direct-superlu-nd"
+
+
+def test_shear_direct_goes_through_the_engine():
+    import warpfibre as wf
+
+    comp, mu, kappa = composite("voronoi", 1e3, 1e8)
+    res = wf.shear(comp, mu=mu, kappa=kappa, solver="direct")
+    assert res.solver["method"].startswith("direct-") and res.solver["iterations"] <= 4
+    assert res.solver["factor"]["choice"]  # the reason for the backend is in the result
+    ref = referee(res.model)
+    assert abs(res.energy.total - ref[3]) <= 1e-8 * ref[3]
+
+
+# ------------------------------------------------------------ stale factors
+@pytest.mark.parametrize("kind", ["voronoi", "mikado"])
+def test_stale_factor_preconditions_a_mu_i_sweep(kind):
+    """The factor of μ_i/μ = 1e3 preconditions μ_i/μ = 1e-2 … 1e6: CG converges to the referee's energy."""
+    comp, mu, kappa = composite(kind, 1e3, 1e8)
+    cache = FactorCache(policy="never")
+    solve_factored(StiffnessOperator(build_model(comp, mu, kappa)), GAMMA, cache=cache, method="superlu")
+    its = {}
+    for mu_i in (1e-2, 1e1, 1e6):
+        model = build_model(dataclasses.replace(comp, mu=comp.mu * (mu_i / 1e3)), mu, kappa)
+        w, info = solve_factored(StiffnessOperator(model), GAMMA, cache=cache, method="superlu", rtol=1e-10)
+        assert not info["factor"]["fresh_factor"]
+        ref = referee(model)
+        assert abs(energy_error(ref, w)) <= float64_floor(ref), (mu_i, info["iterations"])
+        its[mu_i] = info["iterations"]
+    assert cache.counts == {"analyses": 1, "factorisations": 1, "reuses": 3}
+    assert max(its.values()) < 200, its
+
+
+def test_stale_factor_preconditions_a_kappa_i_sweep():
+    comp, mu, kappa = composite("voronoi", 1e3, 1e8)
+    cache = FactorCache(policy="never")
+    solve_factored(StiffnessOperator(build_model(comp, mu, kappa)), GAMMA, cache=cache, method="superlu")
+    for k_ratio in (1e4, 1e12):
+        model = build_model(dataclasses.replace(comp, kappa=comp.kappa * (k_ratio / 1e8)), mu, kappa)
+        w, info = solve_factored(StiffnessOperator(model), GAMMA, cache=cache, method="superlu", rtol=1e-10)
+        ref = referee(model)
+        assert abs(energy_error(ref, w)) <= float64_floor(ref), (k_ratio, info["iterations"])
+
+
+def test_measured_policy_refactors_when_stale_steps_cost_more():
+    cache = FactorCache(policy="measured", fresh_iterations=3)
+    comp, mu, kappa = composite("voronoi", 1e3, 1e8)
+    solve_factored(StiffnessOperator(build_model(comp, mu, kappa)), GAMMA, cache=cache, method="superlu")
+    e = cache._last
+    e.factor_seconds, e.step_seconds, e.stale = 1.0, 0.1, True
+    cache.record(iterations=8, solve_seconds=0.8)  # 5 extra steps × 0.1 s < 1 s: keep the factor
+    assert not cache.needs_refactor(e)
+    cache.record(iterations=20, solve_seconds=2.0)  # 17 extra steps × 0.1 s > 1 s: re-factor
+    assert cache.needs_refactor(e)
+
+
+def test_a_new_pattern_gets_a_new_plan():
+    cache = FactorCache(policy="never", max_patterns=1)
+    comp, mu, kappa = composite("voronoi", 1e3, 1e8)
+    solve_factored(StiffnessOperator(build_model(comp, mu, kappa)), GAMMA, cache=cache, method="superlu")
+    other = build_model(_voronoi().with_inclusion(length=0.6, angle=1.2, mu=1e3, kappa=1e8 * kappa), mu, kappa)
+    w, info = solve_factored(StiffnessOperator(other), GAMMA, cache=cache, method="superlu")
+    assert info["factor"]["fresh_factor"] and cache.counts["analyses"] == 2
+    assert abs(energy_error(referee(other), w)) <= 1e-8
+
+
+# ------------------------------------------------------------ choices and errors
+def test_method_choice_and_errors():
+    assert choose_method("superlu", "cpu") == ("superlu", "requested")
+    backend, reason = choose_method("auto", "cpu")
+    assert backend in ("cholmod", "superlu") and reason.startswith("CPU")
+    with pytest.raises(InputError, match="CUDA device"):
+        choose_method("cudss", "cpu")
+    with pytest.raises(InputError, match="method='lu'"):
+        choose_method("lu", "cpu")
+    comp, mu, kappa = composite("voronoi", 1e3, 1e8)
+    with pytest.raises(InputError, match="float32"):
+        solve_factored(StiffnessOperator(build_model(comp, mu, kappa)), GAMMA, method="superlu", precision="float32")
+    with pytest.raises(InputError, match="policy"):
+        FactorCache(policy="sometimes")
+
+
+def _cuda():
+    import warp as wp
+
+    return wp.is_cuda_available()
+
+
+@pytest.mark.skipif(not (_cuda() and have_cudss()), reason="needs a CUDA GPU and nvmath-python with cuDSS")
+@pytest.mark.parametrize("kind", ["voronoi", "mikado"])
+def test_cudss_factor_on_the_gpu(kind):
+    comp, mu, kappa = composite(kind, 1e6, 1e13)
+    model = build_model(comp, mu, kappa)
+    ref = referee(model)
+    cache = FactorCache(policy="always")
+    w, info = solve_factored(StiffnessOperator(model, device="cuda:0"), GAMMA, method="cudss", cache=cache)
+    assert info["method"] == "direct-cudss" and info["iterations"] <= 4
+    assert abs(energy_error(ref, w)) <= 1e-8
+    model2 = build_model(dataclasses.replace(comp, mu=comp.mu * 2.0), mu, kappa)  # re-factor on the same plan
+    w2, info2 = solve_factored(StiffnessOperator(model2, device="cuda:0"), GAMMA, method="cudss", cache=cache)
+    assert cache.counts["analyses"] == 1 and cache.counts["factorisations"] == 2
+    assert abs(energy_error(referee(model2), w2)) <= 1e-8

@@ -1,0 +1,394 @@
+"""Sparse Cholesky/LU factors of K as preconditioners of the matrix-free CG: the direct-solve engine.
+
+Every direct solve in warpfibre is the float64 matrix-free CG on the Warp
+kernels (:mod:`.pcg`) preconditioned by a sparse factorisation of the assembled
+K. With a fresh factor CG stops after two or three steps, and its last step is
+checked against the true residual f − K·w of the Warp kernels, so the answer of
+a direct solve is verified for free. Within a sweep (μ_i, κ_i, γ: same
+sparsity pattern) the factor of an earlier point stays a good preconditioner:
+:class:`FactorCache` reuses it while the extra CG steps cost less than a new
+numeric factorisation, measured on the device at hand.
+
+Backends (``method``):
+
+``cudss``     NVIDIA cuDSS on the GPU, through nvmath-python (``pip install
+              'warpfibre[cuda]'``): K assembled on the device by Warp kernels
+              (:mod:`.assembly`), analysis (reordering + symbolic factorisation)
+              once per pattern, numeric Cholesky per point, solves on the
+              device. float64 by default.
+``cholmod``   CHOLMOD (scikit-sparse, ``warpfibre[cholmod]``) on the host.
+``superlu``   SciPy SuperLU on the host (always available), in a geometric
+              nested-dissection order.
+``auto``      cuDSS on a CUDA device when installed, else CHOLMOD when installed,
+              else SuperLU; the choice and its reason go into the solve's info.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import warp as wp
+
+from ..errors import InputError, NetworkCannotBearShear
+from .assembly import DevicePattern, StiffnessPattern, pattern_key
+from .preconditioners.base import Preconditioner
+
+METHODS = ("auto", "cudss", "cholmod", "superlu")
+CUDSS_INSTALL = "pip install 'warpfibre[cuda]' (nvmath-python, nvidia-cudss-cu12/-cu13 and CuPy)"
+
+
+def have_cudss() -> bool:
+    """True when nvmath-python's cuDSS solver and CuPy import."""
+    try:
+        import cupy  # noqa: F401
+        from nvmath.sparse.advanced import DirectSolver  # noqa: F401
+    except Exception:
+        return False
+    return True
+
+
+def choose_method(method: str, device: str) -> tuple[str, str]:
+    """(backend, reason) for ``method`` on ``device`` (``auto`` resolved as the module doc says)."""
+    from .direct import HAVE_CHOLMOD
+
+    if method not in METHODS:
+        raise InputError(f"method={method!r}: the direct solver takes {', '.join(METHODS)}")
+    on_cuda = wp.get_device(device).is_cuda
+    if method == "cudss":
+        if not on_cuda:
+            raise InputError(f"method='cudss' needs a CUDA device, the operator is on {device!r}")
+        if not have_cudss():
+            raise ImportError(f"method='cudss': nvmath-python/cuDSS is not installed ({CUDSS_INSTALL})")
+        return "cudss", "requested"
+    if method == "cholmod" and not HAVE_CHOLMOD:
+        raise ImportError("method='cholmod': scikit-sparse is not installed (pip install 'warpfibre[cholmod]')")
+    if method != "auto":
+        return method, "requested"
+    if on_cuda:
+        if have_cudss():
+            return "cudss", "CUDA device: cuDSS factors K on the GPU"
+        host = "cholmod" if HAVE_CHOLMOD else "superlu"
+        return host, f"CUDA device but cuDSS is not installed ({CUDSS_INSTALL}): host {host}"
+    if HAVE_CHOLMOD:
+        return "cholmod", "CPU: CHOLMOD installed"
+    return "superlu", "CPU: SuperLU (install warpfibre[cholmod] for CHOLMOD)"
+
+
+class Factor:
+    """A numeric factorisation of K on one pattern; ``refactor(values)`` renews it, ``apply`` solves."""
+
+    method = "none"
+    on_device = True
+
+    def refactor(self, values: wp.array) -> float:  # pragma: no cover - abstract
+        """New numeric factor from (nnz,) float64 values on the pattern's device; returns seconds."""
+        raise NotImplementedError
+
+    def apply(self, r: wp.array, z: wp.array) -> None:  # pragma: no cover - abstract
+        """z = K⁻¹ r (float64 Warp arrays of the operator's device)."""
+        raise NotImplementedError
+
+
+class HostFactor(Factor):
+    """CHOLMOD or SuperLU-ND on the host; the symbolic analysis is kept for the pattern."""
+
+    on_device = False
+
+    def __init__(self, pattern: StiffnessPattern, method: str, coords: np.ndarray | None):
+        from .direct import SymbolicCache
+
+        self.pattern = pattern
+        self.method = self.requested = method
+        self.coords = coords
+        self.symbolic = SymbolicCache(max_entries=1)
+        self._f = None
+        self.k = None
+
+    def refactor(self, values: wp.array) -> float:
+        import scipy.sparse as sp
+
+        from .direct import factorize
+
+        t0 = time.perf_counter()
+        v = values.numpy()
+        p = self.pattern
+        # K is symmetric: its CSR arrays are also its CSC arrays
+        self.k = sp.csc_matrix((v, p.host("indices"), p.host("indptr")), shape=(p.n, p.n))
+        self._f = factorize(self.k, self.requested, coords=self.coords, symbolic=self.symbolic)
+        self.method = self._f.method
+        return time.perf_counter() - t0
+
+    def apply(self, r: wp.array, z: wp.array) -> None:
+        from .preconditioners.base import to_device
+
+        to_device(self._f.solve(r.numpy().astype(np.float64)), z)
+
+
+class CudssFactor(Factor):
+    """cuDSS Cholesky of the device-assembled K (nvmath-python ``DirectSolver``, SPD).
+
+    The solver is planned once (reordering + symbolic factorisation on the
+    pattern); :meth:`refactor` copies new values into the matrix the plan was
+    made for and factorises again. All calls run on the Warp stream of the
+    device, so Warp launches and cuDSS phases are ordered without host syncs.
+    precision ``float32`` stores and factors K in float32 (r and z are cast).
+    """
+
+    method = "cudss"
+
+    def __init__(self, dpattern: DevicePattern, values: wp.array, precision: str = "float64",
+                 reordering: str = "default"):
+        import cupy as cp
+        import cupyx.scipy.sparse as csp
+        from nvmath.sparse.advanced import (DirectSolver, DirectSolverMatrixType, DirectSolverMatrixViewType,
+                                            DirectSolverOptions)
+
+        if precision not in ("float64", "float32"):
+            raise InputError(f"precision={precision!r}: cuDSS factors in 'float64' or 'float32'")
+        self.precision = precision
+        self.device = dpattern.device
+        self.n = dpattern.pattern.n
+        self._stream = wp.get_stream(self.device)
+        self._ptr = self._stream.cuda_stream
+        self._cp = cp
+        wdt = wp.float64 if precision == "float64" else wp.float32
+        self.values = wp.empty(dpattern.pattern.nnz, dtype=wdt, device=self.device)
+        self.b = wp.zeros(self.n, dtype=wdt, device=self.device)
+        t0 = time.perf_counter()
+        with cp.cuda.ExternalStream(self._ptr):
+            self._copy_values(values)
+            a = csp.csr_matrix((cp.asarray(self.values), cp.asarray(dpattern.indices), cp.asarray(dpattern.indptr)),
+                               shape=(self.n, self.n), copy=False)
+            if a.data.data.ptr != self.values.ptr:  # the plan must see the values written in place later
+                raise RuntimeError("cupyx csr_matrix copied the values: in-place refactorisation impossible")
+            self._a = a
+            self._bcp = cp.asarray(self.b)
+        opts = DirectSolverOptions(sparse_system_type=DirectSolverMatrixType.SPD,
+                                   sparse_system_view=DirectSolverMatrixViewType.FULL)
+        self._solver = DirectSolver(self._a, self._bcp, options=opts, stream=self._ptr)
+        if reordering != "default":
+            from nvmath.sparse.advanced import DirectSolverReorderingAlg
+
+            self._solver.plan_config.reordering_algorithm = getattr(DirectSolverReorderingAlg, reordering.upper())
+        self._solver.plan(stream=self._ptr)
+        self._stream.synchronize() if hasattr(self._stream, "synchronize") else wp.synchronize_device(self.device)
+        self.plan_seconds = time.perf_counter() - t0
+        self.factor_seconds = self.refactor(values, copy=False)
+
+    def _copy_values(self, values: wp.array) -> None:
+        if self.values.dtype == values.dtype:
+            wp.copy(self.values, values)
+        else:
+            self._cp.asarray(self.values)[:] = self._cp.asarray(values)
+
+    def refactor(self, values: wp.array, copy: bool = True) -> float:
+        t0 = time.perf_counter()
+        if copy:
+            with self._cp.cuda.ExternalStream(self._ptr):
+                self._copy_values(values)
+        self._solver.factorize(stream=self._ptr)
+        info = self._solver.factorization_info
+        wp.synchronize_device(self.device)
+        status = int(getattr(info, "info", 0) or 0)
+        if status != 0:
+            raise NetworkCannotBearShear("mechanism", f"cuDSS Cholesky failed (info = {status}): K is not "
+                                         "positive definite (zero-energy modes besides those pinned)")
+        return time.perf_counter() - t0
+
+    def apply(self, r: wp.array, z: wp.array) -> None:
+        cp = self._cp
+        with cp.cuda.ExternalStream(self._ptr):
+            if self.b.dtype == r.dtype:
+                wp.copy(self.b, r)
+            else:
+                self._bcp[:] = cp.asarray(r)
+            x = self._solver.solve(stream=self._ptr)
+            zc = cp.asarray(z)
+            zc[:] = x
+
+    def memory(self) -> dict:
+        """cuDSS's own estimates of device/host memory (bytes), as its plan reports them."""
+        try:
+            est = np.asarray(self._solver.plan_info.memory_estimates)
+            return {"device_bytes_peak": int(est[1]), "host_bytes_peak": int(est[3])}
+        except Exception:
+            return {}
+
+    def free(self) -> None:
+        self._solver.free()
+
+
+class FactorPreconditioner(Preconditioner):
+    """z = K₀⁻¹ r with K₀ the matrix of the last numeric factorisation (``kind = "factor"``)."""
+
+    kind = "factor"
+
+    def __init__(self, factor: Factor, n: int, setup_seconds: float, info: dict):
+        super().__init__(n)
+        self.factor = factor
+        self.on_device = False  # cuDSS phases are not captured in CUDA graphs
+        self.setup_seconds = setup_seconds
+        self.info = dict(info)
+
+    def apply(self, r: wp.array, z: wp.array) -> None:
+        t0 = time.perf_counter()
+        self.factor.apply(r, z)
+        self.applications += 1
+        self.apply_seconds += time.perf_counter() - t0
+
+
+@dataclass
+class _Entry:
+    """One sparsity pattern's device pattern, factor and measured costs."""
+
+    dpattern: DevicePattern
+    factor: Factor | None = None
+    factor_seconds: float = np.inf
+    step_seconds: float = 0.0
+    last_extra_steps: int = 0
+    stale: bool = False
+
+
+@dataclass
+class FactorCache:
+    """Factors kept across the points of a sweep, one per sparsity pattern (the ``max_patterns`` latest).
+
+    A realisation's base network and its composite have two patterns; a μ_i,
+    κ_i or γ sweep keeps the composite's. For each pattern the plan (analysis)
+    is made once. After each solve :meth:`record` learns the seconds of one CG
+    step; before the next point, the numeric factor is renewed only when the
+    steps the stale factor took beyond a fresh one's (``fresh_iterations``),
+    times that cost, exceed the seconds of one numeric factorisation
+    (``policy="measured"``). ``"always"`` re-factors every point, ``"never"``
+    keeps the first factor of a pattern.
+    """
+
+    policy: str = "measured"
+    fresh_iterations: int = 3
+    max_patterns: int = 2
+    counts: dict = field(default_factory=lambda: {"analyses": 0, "factorisations": 0, "reuses": 0})
+    _entries: dict = field(default_factory=dict)
+    _last: object = None
+
+    def __post_init__(self):
+        if self.policy not in ("measured", "always", "never"):
+            raise InputError(f"policy={self.policy!r}: must be 'measured', 'always' or 'never'")
+
+    def entry(self, key, build) -> _Entry:
+        """The entry of ``key`` (made by ``build()`` if absent; the least recently used is freed)."""
+        e = self._entries.pop(key, None)
+        if e is None:
+            e = build()
+            while len(self._entries) >= self.max_patterns:
+                old = self._entries.pop(next(iter(self._entries)))
+                if old.factor is not None and hasattr(old.factor, "free"):
+                    old.factor.free()
+        self._entries[key] = e
+        self._last = e
+        return e
+
+    def needs_refactor(self, e: _Entry) -> bool:
+        if e.factor is None or self.policy == "always":
+            return True
+        if self.policy == "never":
+            return False
+        return e.last_extra_steps * e.step_seconds > e.factor_seconds
+
+    def record(self, iterations: int, solve_seconds: float) -> None:
+        """Learn from the solve that used the latest entry: seconds per CG step, extra steps of a stale factor."""
+        e = self._last
+        if e is None:
+            return
+        if iterations > 0:
+            e.step_seconds = solve_seconds / iterations
+        e.last_extra_steps = max(0, iterations - self.fresh_iterations) if e.stale else 0
+
+
+def factor_preconditioner(op, method: str = "auto", cache: FactorCache | None = None,
+                          precision: str = "float64") -> FactorPreconditioner:
+    """A :class:`FactorPreconditioner` for the operator's current K (pattern, values, factor).
+
+    cache: a :class:`FactorCache` shared by the points of a sweep: the pattern and
+    the plan are reused when the pattern is unchanged, and the numeric factor
+    too while :meth:`FactorCache.needs_refactor` says so.
+    precision: of the factor (``float32`` only with cuDSS; the CG stays float64).
+    """
+    t0 = time.perf_counter()
+    cache = cache if cache is not None else FactorCache(policy="always", max_patterns=1)
+    backend, reason = choose_method(method, op.device)
+    if precision != "float64" and backend != "cudss":
+        raise InputError(f"precision={precision!r}: only the cuDSS factor can be float32")
+    timings: dict[str, float] = {}
+
+    def build():
+        t = time.perf_counter()
+        dp = DevicePattern.build(op.model, op.device)
+        wp.synchronize_device(op.device)
+        timings["pattern_seconds"] = time.perf_counter() - t
+        return _Entry(dp)
+
+    e = cache.entry((pattern_key(op.model), backend, op.device, precision), build)
+    t = time.perf_counter()
+    geom64 = op.geom if op.precision == "float64" else wp.array(op.model.geom, dtype=wp.float64, device=op.device)
+    values = e.dpattern.assemble(geom64)
+    wp.synchronize_device(op.device)
+    timings["assembly_seconds"] = time.perf_counter() - t
+    if e.factor is None:
+        if backend == "cudss":
+            e.factor = CudssFactor(e.dpattern, values, precision=precision)
+            timings["analysis_seconds"] = e.factor.plan_seconds
+            timings["factor_seconds"] = e.factor.factor_seconds
+        else:
+            coords = op.model.dof_coordinates() if backend == "superlu" else None
+            e.factor = HostFactor(e.dpattern.pattern, backend, coords)
+            timings["factor_seconds"] = e.factor.refactor(values)
+        e.factor_seconds = timings["factor_seconds"]
+        cache.counts["analyses"] += 1
+        cache.counts["factorisations"] += 1
+        e.stale = False
+    elif cache.needs_refactor(e):
+        timings["factor_seconds"] = e.factor_seconds = e.factor.refactor(values)
+        cache.counts["factorisations"] += 1
+        e.stale = False
+    else:
+        cache.counts["reuses"] += 1
+        e.stale = True
+    info = {"backend": e.factor.method, "choice": reason, "fresh_factor": not e.stale,
+            "nnz": e.dpattern.pattern.nnz, **timings}
+    return FactorPreconditioner(e.factor, op.n, time.perf_counter() - t0, info)
+
+
+DIRECT_RTOL = 1e-8  # certified energy error of a direct solve (a fresh float64 factor: 3 CG steps, ~1e-13)
+
+
+def solve_factored(op, gamma: float, method: str = "auto", cache: FactorCache | None = None,
+                   rtol: float = DIRECT_RTOL, x0: np.ndarray | None = None, maxiter: int | None = None,
+                   precision: str = "float64") -> tuple[np.ndarray, dict]:
+    """The direct solve: K w = f(γ) by float64 matrix-free CG preconditioned by a factor of K.
+
+    op: a float64 :class:`~warpfibre.solve.operator.StiffnessOperator`; method: see :data:`METHODS`;
+    cache: a :class:`FactorCache` shared across a sweep (a stale factor is a preconditioner,
+    and CG makes up the difference); rtol: relative energy error, as :func:`~warpfibre.solve.pcg.solve_pcg`;
+    maxiter: CG steps (default 200: a factor of a neighbouring point needs tens).
+    Returns (w, info); ``info["factor"]`` has the backend, its choice and the seconds of each phase.
+    """
+    from .pcg import solve_pcg
+
+    if op.precision != "float64":
+        raise InputError(f"precision={op.precision!r}: the direct solve runs its CG in float64")
+    P = factor_preconditioner(op, method, cache, precision=precision)
+    w, info = solve_pcg(op, gamma, rtol=rtol, precond=P, x0=x0, delay=2, check_every=1,
+                        maxiter=maxiter or 200, restarts=1)
+    if cache is not None:
+        cache.record(info["iterations"], info["solve_seconds"])
+    info["method"] = f"direct-{P.info['backend']}"
+    info["factor"] = P.info
+    info["factor_seconds"] = P.info.get("factor_seconds", 0.0)
+    info["setup_seconds"] = P.setup_seconds
+    return w, info
+
+
+__all__ = ["solve_factored", "DIRECT_RTOL", "FactorCache", "FactorPreconditioner", "CudssFactor", "HostFactor", "factor_preconditioner",
+           "choose_method", "have_cudss", "METHODS"]
