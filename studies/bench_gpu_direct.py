@@ -5,7 +5,7 @@
 
 Cases: ``build_case`` of studies/bench_gpu_schwarz.py (Voronoi 5·10⁴ seeds, μ_i/μ = 1e3, κ_i/κ = 1e11;
 Mikado W = 8.3 L, κ_i/κ = 1e13; inclusion at π/4). For each case and each variant of the factor
-(cuDSS float64, cuDSS float32, host CHOLMOD/SuperLU) the phases of a *fresh* solve are timed
+(cuDSS float64, cuDSS float32, host CHOLMOD/SuperLU; the CG on the bench device in every case) the phases of a *fresh* solve are timed
 separately — pattern (CSR pattern + gather map, built on the device), assembly (element matrices
 + gather), analysis (cuDSS reordering + symbolic), numeric factorisation, CG solve, response
 (energies) — then two *sweep steps* (μ_i ×2 on the same pattern: re-factor, and reuse of the
@@ -120,8 +120,8 @@ def run_case(name, args, results, write):
     log(f"[{name}] {cinfo}")
     rec = dict(cinfo, variants=[], sweep=[])
     results.append(rec)
-    # referee on the host (float64 K, longdouble refinement)
-    op_cpu = StiffnessOperator(model, device="cpu")
+    # referee on the host (float64 K, longdouble refinement); element matrices from the bench device's kernels
+    op_cpu = StiffnessOperator(model, device=args.device)
     ke = op_cpu.element_matrices()
     k = assemble_stiffness(model, ke).tocsr()
     f = assemble_load(model, ke, GAMMA)
@@ -140,7 +140,7 @@ def run_case(name, args, results, write):
         try:
             rows = []
             for rep in range(args.repeat + 1):
-                row, w, H, cache, op = fresh_solve(model, args.device if method == "cudss" else "cpu", method, precision)
+                row, w, H, cache, op = fresh_solve(model, args.device, method, precision)
                 rows.append(row)
                 log(f"[{name}] {label} fresh run {rep}: " + json.dumps({k_: v for k_, v in row.items()}, default=str))
             cold, warm = rows[0], rows[1:] or rows
@@ -155,14 +155,14 @@ def run_case(name, args, results, write):
             # sweep steps: inclusion stiffness μ_i × 2 (κ_i unchanged): same pattern
             model2 = build_model(scaled_inclusion(comp, 2.0), mu, kappa)
             # referee of the next point
-            op2c = StiffnessOperator(model2, device="cpu")
+            op2c = StiffnessOperator(model2, device=args.device)
             ke2 = op2c.element_matrices()
             k2 = assemble_stiffness(model2, ke2).tocsr()
             f2 = assemble_load(model2, ke2, GAMMA)
             pi2, x2, _ = referee(k2, f2, model2.dof_coordinates())
             H2 = float(op2c.response(op2c.asarray(np.asarray(x2, dtype=np.float64)), GAMMA)[1].sum())
             k2l, f2l = k2.astype(np.longdouble), f2.astype(np.longdouble)
-            for srow in sweep_steps(model2, args.device if method == "cudss" else "cpu", method, precision, cache):
+            for srow in sweep_steps(model2, args.device, method, precision, cache):
                 wv = srow.pop("w")
                 srow.update(variant=label, pi_gap_over_H=(potential_ld(k2l, f2l, wv) - pi2) / H2,
                             H_rel_err=(srow.pop("H") - H2) / H2)

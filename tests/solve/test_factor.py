@@ -123,6 +123,19 @@ def test_fresh_factor_solve_is_referee_accurate(kind, mu_i, k_ratio):
     assert info["factor"]["fresh_factor"] and info["method"] == "direct-superlu-nd"
 
 
+@pytest.mark.parametrize("method", ["cholmod", "pardiso"])
+def test_optional_host_factors_agree_with_the_referee(method):
+    from warpfibre.solve import direct
+
+    if not {"cholmod": direct.HAVE_CHOLMOD, "pardiso": direct.HAVE_PARDISO}[method]:
+        pytest.skip(f"{method} is not installed (an optional extra)")
+    comp, mu, kappa = composite("voronoi", 1e3, 1e11)
+    model = build_model(comp, mu, kappa)
+    w, info = solve_factored(StiffnessOperator(model), GAMMA, method=method)
+    assert info["method"] == f"direct-{method}" and info["iterations"] <= 4
+    assert abs(energy_error(referee(model), w)) <= 1e-8
+
+
 def test_shear_direct_goes_through_the_engine():
     import warpfibre as wf
 
@@ -190,7 +203,7 @@ def test_a_new_pattern_gets_a_new_plan():
 def test_method_choice_and_errors():
     assert choose_method("superlu", "cpu") == ("superlu", "requested")
     backend, reason = choose_method("auto", "cpu")
-    assert backend in ("cholmod", "superlu") and reason.startswith("CPU")
+    assert backend in ("cholmod", "pardiso", "superlu") and reason.startswith("CPU")
     with pytest.raises(InputError, match="CUDA device"):
         choose_method("cudss", "cpu")
     with pytest.raises(InputError, match="method='lu'"):

@@ -29,6 +29,26 @@ try:  # optional: CHOLMOD
 except Exception:  # pragma: no cover - depends on the machine
     HAVE_CHOLMOD = False
 
+try:  # optional: MKL PARDISO (pip wheels: pypardiso + mkl, no system packages)
+    import pypardiso  # type: ignore
+
+    HAVE_PARDISO = True
+except Exception:  # pragma: no cover - depends on the machine
+    HAVE_PARDISO = False
+
+
+def _pardiso(k: sp.spmatrix):
+    """MKL PARDISO, real SPD (mtype 2: the upper triangle in CSR); returns a solve function."""
+    upper = sp.triu(k, format="csr")
+    upper.sort_indices()
+    ps = pypardiso.PyPardisoSolver(mtype=2)
+    ps.set_statistical_info_off()
+    try:
+        ps.factorize(upper)
+    except Exception as e:  # PARDISO reports a non-positive pivot as an error code
+        raise NetworkCannotBearShear("mechanism", f"PARDISO Cholesky failed: {e}") from None
+    return lambda b: ps.solve(upper, np.asarray(b, dtype=np.float64))
+
 
 def assemble_stiffness(model: NetworkModel, element_matrices: np.ndarray) -> sp.csc_matrix:
     """Sparse symmetric K (n_dof x n_dof, CSC) from (m, 6, 6) element matrices."""
@@ -155,7 +175,7 @@ def check_mechanism(k: sp.spmatrix, threshold: float = 1e-14, coords: np.ndarray
 def factorize(
     k: sp.spmatrix, method: str = "auto", coords: np.ndarray | None = None, symbolic: SymbolicCache | None = None
 ) -> DirectFactor:
-    """Factorise K with ``cholmod`` (if installed), ``superlu`` or ``auto``.
+    """Factorise K with ``cholmod`` / ``pardiso`` (if installed), ``superlu`` or ``auto`` (the first installed).
 
     coords: (n_dof, 2) DOF positions; SuperLU then uses a geometric nested
     dissection ordering (~20x faster than its own orderings at 3e5 DOF).
@@ -167,7 +187,12 @@ def factorize(
     """
     t0 = time.perf_counter()
     if method == "auto":
-        method = "cholmod" if HAVE_CHOLMOD else "superlu"
+        method = "cholmod" if HAVE_CHOLMOD else "pardiso" if HAVE_PARDISO else "superlu"
+    if method == "pardiso":
+        if not HAVE_PARDISO:
+            raise ImportError("PARDISO requested but pypardiso is not installed (pip install 'warpfibre[pardiso]')")
+        kc = k if sp.isspmatrix_csc(k) or sp.isspmatrix_csr(k) else sp.csr_matrix(k)
+        return DirectFactor(k, "pardiso", time.perf_counter() - t0, _pardiso(kc))
     if method == "cholmod":
         if not HAVE_CHOLMOD:
             raise ImportError("CHOLMOD requested but scikit-sparse is not installed (pip install 'warpfibre[cholmod]')")
@@ -186,7 +211,7 @@ def factorize(
             raise NetworkCannotBearShear("mechanism", f"K is not positive definite: {e}") from None
         return DirectFactor(k, "cholmod", time.perf_counter() - t0, f)
     if method != "superlu":
-        raise InputError(f"method={method!r}: the direct solver takes 'auto', 'cholmod' or 'superlu'")
+        raise InputError(f"method={method!r}: the direct solver takes 'auto', 'cholmod', 'pardiso' or 'superlu'")
     lu, perm, _ = _superlu(k, coords, symbolic)
     if perm is None:
         return DirectFactor(k, "superlu", time.perf_counter() - t0, lu.solve)

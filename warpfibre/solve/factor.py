@@ -17,10 +17,11 @@ Backends (``method``):
               once per pattern, numeric Cholesky per point, solves on the
               device. float64 by default.
 ``cholmod``   CHOLMOD (scikit-sparse, ``warpfibre[cholmod]``) on the host.
+``pardiso``   MKL PARDISO (pypardiso, ``warpfibre[pardiso]``: pip wheels only) on the host.
 ``superlu``   SciPy SuperLU on the host (always available), in a geometric
               nested-dissection order.
-``auto``      cuDSS on a CUDA device when installed, else CHOLMOD when installed,
-              else SuperLU; the choice and its reason go into the solve's info.
+``auto``      cuDSS on a CUDA device when installed, else the first installed of
+              CHOLMOD, PARDISO, SuperLU; the choice and its reason go into the solve's info.
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ from ..errors import InputError, NetworkCannotBearShear
 from .assembly import DevicePattern, StiffnessPattern, pattern_key
 from .preconditioners.base import Preconditioner
 
-METHODS = ("auto", "cudss", "cholmod", "superlu")
+METHODS = ("auto", "cudss", "cholmod", "pardiso", "superlu")
 CUDSS_INSTALL = "pip install 'warpfibre[cuda]' (nvmath-python, nvidia-cudss-cu12/-cu13 and CuPy)"
 
 
@@ -51,7 +52,7 @@ def have_cudss() -> bool:
 
 def choose_method(method: str, device: str) -> tuple[str, str]:
     """(backend, reason) for ``method`` on ``device`` (``auto`` resolved as the module doc says)."""
-    from .direct import HAVE_CHOLMOD
+    from .direct import HAVE_CHOLMOD, HAVE_PARDISO
 
     if method not in METHODS:
         raise InputError(f"method={method!r}: the direct solver takes {', '.join(METHODS)}")
@@ -64,16 +65,18 @@ def choose_method(method: str, device: str) -> tuple[str, str]:
         return "cudss", "requested"
     if method == "cholmod" and not HAVE_CHOLMOD:
         raise ImportError("method='cholmod': scikit-sparse is not installed (pip install 'warpfibre[cholmod]')")
+    if method == "pardiso" and not HAVE_PARDISO:
+        raise ImportError("method='pardiso': pypardiso is not installed (pip install 'warpfibre[pardiso]')")
     if method != "auto":
         return method, "requested"
+    host = "cholmod" if HAVE_CHOLMOD else "pardiso" if HAVE_PARDISO else "superlu"
     if on_cuda:
         if have_cudss():
             return "cudss", "CUDA device: cuDSS factors K on the GPU"
-        host = "cholmod" if HAVE_CHOLMOD else "superlu"
         return host, f"CUDA device but cuDSS is not installed ({CUDSS_INSTALL}): host {host}"
-    if HAVE_CHOLMOD:
-        return "cholmod", "CPU: CHOLMOD installed"
-    return "superlu", "CPU: SuperLU (install warpfibre[cholmod] for CHOLMOD)"
+    if host == "superlu":
+        return host, "CPU: SuperLU (install warpfibre[pardiso] or warpfibre[cholmod] for a faster factor)"
+    return host, f"CPU: {host} installed"
 
 
 class Factor:
@@ -153,45 +156,33 @@ class CudssFactor(Factor):
         self._stream = wp.get_stream(self.device)
         self._ptr = self._stream.cuda_stream
         self._cp = cp
-        wdt = wp.float64 if precision == "float64" else wp.float32
-        self.values = wp.empty(dpattern.pattern.nnz, dtype=wdt, device=self.device)
-        self.b = wp.zeros(self.n, dtype=wdt, device=self.device)
+        dtype = np.float64 if precision == "float64" else np.float32
         t0 = time.perf_counter()
         with cp.cuda.ExternalStream(self._ptr):
-            self._copy_values(values)
-            a = csp.csr_matrix((cp.asarray(self.values), cp.asarray(dpattern.indices), cp.asarray(dpattern.indptr)),
-                               shape=(self.n, self.n), copy=False)
-            if a.data.data.ptr != self.values.ptr:  # the plan must see the values written in place later
-                raise RuntimeError("cupyx csr_matrix copied the values: in-place refactorisation impossible")
-            self._a = a
-            self._bcp = cp.asarray(self.b)
+            a = csp.csr_matrix((cp.asarray(values).astype(dtype), cp.asarray(dpattern.indices),
+                                cp.asarray(dpattern.indptr)), shape=(self.n, self.n))
+            self._a = a  # the plan refers to this matrix: new values are written into a.data
+            self._b = cp.zeros(self.n, dtype=dtype)
         opts = DirectSolverOptions(sparse_system_type=DirectSolverMatrixType.SPD,
                                    sparse_system_view=DirectSolverMatrixViewType.FULL)
-        self._solver = DirectSolver(self._a, self._bcp, options=opts, stream=self._ptr)
+        self._solver = DirectSolver(self._a, self._b, options=opts, stream=self._ptr)
         if reordering != "default":
             from nvmath.sparse.advanced import DirectSolverReorderingAlg
 
             self._solver.plan_config.reordering_algorithm = getattr(DirectSolverReorderingAlg, reordering.upper())
         self._solver.plan(stream=self._ptr)
-        self._stream.synchronize() if hasattr(self._stream, "synchronize") else wp.synchronize_device(self.device)
+        wp.synchronize_device(self.device)
         self.plan_seconds = time.perf_counter() - t0
         self.factor_seconds = self.refactor(values, copy=False)
-
-    def _copy_values(self, values: wp.array) -> None:
-        if self.values.dtype == values.dtype:
-            wp.copy(self.values, values)
-        else:
-            self._cp.asarray(self.values)[:] = self._cp.asarray(values)
 
     def refactor(self, values: wp.array, copy: bool = True) -> float:
         t0 = time.perf_counter()
         if copy:
             with self._cp.cuda.ExternalStream(self._ptr):
-                self._copy_values(values)
+                self._a.data[...] = self._cp.asarray(values)
         self._solver.factorize(stream=self._ptr)
-        info = self._solver.factorization_info
         wp.synchronize_device(self.device)
-        status = int(getattr(info, "info", 0) or 0)
+        status = int(getattr(self._solver.factorization_info, "info", 0) or 0)
         if status != 0:
             raise NetworkCannotBearShear("mechanism", f"cuDSS Cholesky failed (info = {status}): K is not "
                                          "positive definite (zero-energy modes besides those pinned)")
@@ -200,13 +191,9 @@ class CudssFactor(Factor):
     def apply(self, r: wp.array, z: wp.array) -> None:
         cp = self._cp
         with cp.cuda.ExternalStream(self._ptr):
-            if self.b.dtype == r.dtype:
-                wp.copy(self.b, r)
-            else:
-                self._bcp[:] = cp.asarray(r)
+            self._b[...] = cp.asarray(r)
             x = self._solver.solve(stream=self._ptr)
-            zc = cp.asarray(z)
-            zc[:] = x
+            cp.asarray(z)[...] = x
 
     def memory(self) -> dict:
         """cuDSS's own estimates of device/host memory (bytes), as its plan reports them."""
