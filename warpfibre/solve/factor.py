@@ -95,31 +95,30 @@ class Factor:
 
 
 class HostFactor(Factor):
-    """CHOLMOD or SuperLU-ND on the host; the symbolic analysis is kept for the pattern."""
+    """CHOLMOD, PARDISO or SuperLU-ND on the host; the symbolic analysis is kept for the pattern.
+
+    K comes from SciPy's COO → CSC assembly of the (symmetrised) element matrices
+    of the Warp element kernel: on the host that is faster than the device gather map.
+    """
 
     on_device = False
 
-    def __init__(self, pattern: StiffnessPattern, method: str, coords: np.ndarray | None):
+    def __init__(self, method: str, coords: np.ndarray | None):
         from .direct import SymbolicCache
 
-        self.pattern = pattern
         self.method = self.requested = method
         self.coords = coords
         self.symbolic = SymbolicCache(max_entries=1)
         self._f = None
         self.k = None
 
-    def refactor(self, values: wp.array) -> float:
-        import scipy.sparse as sp
-
+    def refactor(self, k) -> float:
+        """New numeric factor of the SciPy sparse K; returns seconds."""
         from .direct import factorize
 
         t0 = time.perf_counter()
-        v = values.numpy()
-        p = self.pattern
-        # K is symmetric: its CSR arrays are also its CSC arrays
-        self.k = sp.csc_matrix((v, p.host("indices"), p.host("indptr")), shape=(p.n, p.n))
-        self._f = factorize(self.k, self.requested, coords=self.coords, symbolic=self.symbolic)
+        self.k = k
+        self._f = factorize(k, self.requested, coords=self.coords, symbolic=self.symbolic)
         self.method = self._f.method
         return time.perf_counter() - t0
 
@@ -127,6 +126,14 @@ class HostFactor(Factor):
         from .preconditioners.base import to_device
 
         to_device(self._f.solve(r.numpy().astype(np.float64)), z)
+
+
+def host_stiffness(op):
+    """K (SciPy CSC) of the operator's model from its element kernel, each element matrix symmetrised."""
+    from .direct import assemble_stiffness
+
+    ke = op.element_matrices()
+    return assemble_stiffness(op.model, 0.5 * (ke + ke.transpose(0, 2, 1)))
 
 
 class CudssFactor(Factor):
@@ -230,7 +237,7 @@ class FactorPreconditioner(Preconditioner):
 class _Entry:
     """One sparsity pattern's device pattern, factor and measured costs."""
 
-    dpattern: DevicePattern
+    dpattern: DevicePattern | None  # None for host factors
     factor: Factor | None = None
     factor_seconds: float = np.inf
     step_seconds: float = 0.0
@@ -309,41 +316,50 @@ def factor_preconditioner(op, method: str = "auto", cache: FactorCache | None = 
         raise InputError(f"precision={precision!r}: only the cuDSS factor can be float32")
     timings: dict[str, float] = {}
 
+    on_host = backend != "cudss"
+
     def build():
         t = time.perf_counter()
-        dp = DevicePattern.build(op.model, op.device)
+        dp = None if on_host else DevicePattern.build(op.model, op.device)
         wp.synchronize_device(op.device)
         timings["pattern_seconds"] = time.perf_counter() - t
         return _Entry(dp)
 
     e = cache.entry((pattern_key(op.model), backend, op.device, precision), build)
-    t = time.perf_counter()
-    geom64 = op.geom if op.precision == "float64" else wp.array(op.model.geom, dtype=wp.float64, device=op.device)
-    values = e.dpattern.assemble(geom64)
-    wp.synchronize_device(op.device)
-    timings["assembly_seconds"] = time.perf_counter() - t
+    fresh = e.factor is None or cache.needs_refactor(e)
+    values = None
+    if fresh:  # a stale factor needs no new matrix: CG applies the new K through the Warp kernels
+        t = time.perf_counter()
+        if on_host:
+            values = host_stiffness(op)
+        else:
+            geom64 = op.geom if op.precision == "float64" else wp.array(op.model.geom, dtype=wp.float64,
+                                                                       device=op.device)
+            values = e.dpattern.assemble(geom64)
+            wp.synchronize_device(op.device)
+        timings["assembly_seconds"] = time.perf_counter() - t
     if e.factor is None:
-        if backend == "cudss":
+        if on_host:
+            coords = op.model.dof_coordinates() if backend == "superlu" else None
+            e.factor = HostFactor(backend, coords)
+            timings["factor_seconds"] = e.factor.refactor(values)
+        else:
             e.factor = CudssFactor(e.dpattern, values, precision=precision)
             timings["analysis_seconds"] = e.factor.plan_seconds
             timings["factor_seconds"] = e.factor.factor_seconds
-        else:
-            coords = op.model.dof_coordinates() if backend == "superlu" else None
-            e.factor = HostFactor(e.dpattern.pattern, backend, coords)
-            timings["factor_seconds"] = e.factor.refactor(values)
         e.factor_seconds = timings["factor_seconds"]
         cache.counts["analyses"] += 1
         cache.counts["factorisations"] += 1
         e.stale = False
-    elif cache.needs_refactor(e):
+    elif fresh:
         timings["factor_seconds"] = e.factor_seconds = e.factor.refactor(values)
         cache.counts["factorisations"] += 1
         e.stale = False
     else:
         cache.counts["reuses"] += 1
         e.stale = True
-    info = {"backend": e.factor.method, "choice": reason, "fresh_factor": not e.stale,
-            "nnz": e.dpattern.pattern.nnz, **timings}
+    nnz = e.factor.k.nnz if on_host else e.dpattern.pattern.nnz
+    info = {"backend": e.factor.method, "choice": reason, "fresh_factor": not e.stale, "nnz": nnz, **timings}
     return FactorPreconditioner(e.factor, op.n, time.perf_counter() - t0, info)
 
 
