@@ -137,3 +137,62 @@ def test_bad_inclusion(kwargs, field):
     kw.update(kwargs)
     with pytest.raises(InputError, match=field):
         insert_inclusion(net, **kw)
+
+
+@pytest.mark.parametrize("frac", [0.01, 0.5, 1.0])
+def test_inclusion_shorter_than_a_cell_warns_and_leaves_network_unchanged(frac):
+    """Fewer than two crossings (here: L_i up to one mean segment length at the box centre) used to raise
+    IndexError; the documented behaviour is a warning and no inclusion segment."""
+    net = voronoi(n_seeds=120, width=1.0, seed=3)
+    lc = float(net.segment_lengths().mean())
+    c, t, L = np.array([0.5, 0.5]), np.array([np.cos(0.3), np.sin(0.3)]), frac * lc
+    n_ref = _brute_force_crossings(net, c, t, L).size
+    assert n_ref < 2  # this placement really crosses fewer than two segments (independent count)
+    with pytest.warns(UserWarning, match="no inclusion segment was added"):
+        out = insert_inclusion(net, length=L, angle=0.3, mu=1e3, kappa=1e-3)
+    np.testing.assert_array_equal(out.nodes, net.nodes)
+    np.testing.assert_array_equal(out.segments, net.segments)
+    assert not np.any(out.family == INCLUSION)
+    meta = out.meta["inclusion"]
+    assert meta["n_crossings"] == n_ref and meta["fibre"] is None and meta["length_between_crossings"] == 0.0
+
+
+def test_inclusion_with_one_crossing_adds_nothing():
+    net = voronoi(n_seeds=120, width=1.0, seed=3)
+    with pytest.warns(UserWarning, match="crosses 1 segment"):
+        out = insert_inclusion(net, length=0.1, angle=0.3, mu=1e3, kappa=1e-3)
+    assert out.n_nodes == net.n_nodes and out.n_segments == net.n_segments
+    assert out.meta["inclusion"]["n_crossings"] == 1
+
+
+def test_short_inclusion_composite_has_the_base_energy():
+    """A composite whose inclusion added nothing solves to exactly the base network's energy."""
+    import warnings
+
+    import warpfibre as wf
+
+    net = voronoi(n_seeds=120, width=1.0, seed=3)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        comp = net.with_inclusion(length=0.01, angle=0.3, mu=1e3, kappa=1e-3)
+    h0 = wf.shear(net, kappa=1e-5, outputs=()).energy.total
+    h1 = wf.shear(comp, kappa=1e-5, outputs=()).energy.total
+    assert h1 == pytest.approx(h0, rel=1e-12)
+
+
+@pytest.mark.parametrize("angle", [45.0, -7.0, 2 * np.pi + 0.01])
+def test_angle_above_two_pi_warns_degrees(angle):
+    net = voronoi(n_seeds=120, width=1.0, seed=3)
+    with pytest.warns(UserWarning, match="radians"):
+        out = net.with_inclusion(length=0.5, angle=angle, mu=1e3, kappa=1e-3)
+    assert out.meta["inclusion"]["angle"] == angle  # used as given (radians), only warned
+
+
+def test_angle_within_two_pi_does_not_warn():
+    import warnings
+
+    net = voronoi(n_seeds=120, width=1.0, seed=3)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        net.with_inclusion(length=0.5, angle=-np.pi, mu=1e3, kappa=1e-3)
+        net.with_inclusion(length=0.5, angle=2 * np.pi, mu=1e3, kappa=1e-3)

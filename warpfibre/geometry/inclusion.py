@@ -32,6 +32,12 @@ __all__ = ["insert_inclusion", "inclusion_crossings"]
 def _validate(net: Network, length, angle, mu, kappa, centre):
     L = positive_float("length", length)
     th = finite_float("angle", angle)
+    if abs(th) > 2.0 * np.pi:
+        warnings.warn(
+            f"angle={th!r} is taken in radians (= {np.degrees(th) % 360.0:.4g} degrees mod 360); "
+            f"|angle| > 2 pi suggests degrees were meant: pass np.radians({th!r}) = {np.radians(th):.6g}",
+            stacklevel=4,
+        )
     mu = positive_float("mu", mu)
     kappa = positive_float("kappa", kappa)
     W, H = net.width, net.height
@@ -132,9 +138,16 @@ def insert_inclusion(
     ``mu``, ``kappa``: the inclusion's absolute stretching and bending
     stiffness (stored in the per-segment override arrays). ``centre``
     defaults to the box centre. Raises :class:`~warpfibre.errors.InputError`
-    (naming ``length`` or ``centre``) if the inclusion would leave the box;
-    warns if it crosses fewer than two segments (then it adds no segment).
-    ``meta['inclusion']`` = dict(length, angle, mu, kappa, centre, n_crossings).
+    (naming ``length`` or ``centre``) if the inclusion would leave the box.
+    ``angle`` is in radians; ``|angle| > 2 pi`` warns (degrees were probably
+    meant) but is used as given.
+    An inclusion that crosses fewer than two segments (e.g. one shorter than
+    a cell) has no piece between two crossings: it warns and returns ``net``
+    unchanged (no node, no segment added) with ``meta['inclusion']`` recorded
+    (``n_crossings`` 0 or 1, ``fibre`` None), so such a composite is exactly
+    its base network.
+    ``meta['inclusion']`` = dict(length, angle, mu, kappa, centre, n_crossings,
+    fibre, length_between_crossings).
     """
     L, th, mu, kappa, c, t = _validate(net, length, angle, mu, kappa, centre)
     box = net.box
@@ -147,6 +160,20 @@ def insert_inclusion(
     at_i = r * seglen[segi] <= tol
     at_j = (1.0 - r) * seglen[segi] <= tol
     interior = ~(at_i | at_j)
+    # distinct crossing points: an interior crossing each, an existing node once however many segments meet there
+    n_cross = int(interior.sum()) + np.unique(np.where(at_i, nI, nJ)[~interior]).size
+    if n_cross < 2:
+        warnings.warn(
+            f"inclusion of length {L!r} at angle {th!r} through centre {tuple(float(x) for x in c)!r} crosses "
+            f"{n_cross} segment(s): no inclusion segment was added (the network is returned unchanged)",
+            stacklevel=3,
+        )
+        meta = dict(net.meta)
+        meta["inclusion"] = {
+            "length": L, "angle": th, "mu": mu, "kappa": kappa, "centre": [float(c[0]), float(c[1])],
+            "n_crossings": n_cross, "fibre": None, "length_between_crossings": 0.0,
+        }
+        return net.replace(meta=meta)
 
     n0 = net.n_nodes
     k_new = int(interior.sum())
@@ -175,7 +202,7 @@ def insert_inclusion(
     chain_seg = np.repeat(useg, npts)
     chain_r = np.empty(tot)
     chain_node = np.empty(tot, dtype=np.int64)
-    offs = np.concatenate([[0], np.cumsum(npts)[:-1]])
+    offs = np.cumsum(npts) - npts  # chain starts (empty when no segment is split)
     # fill: first i, then crossings, then j
     pos_first = offs
     pos_last = offs + npts - 1
@@ -203,11 +230,6 @@ def insert_inclusion(
     cs = s[first]
     o = np.argsort(cs, kind="stable")
     cn, cs = cn[o], cs[o]
-    n_cross = int(cn.size)
-    if n_cross < 2:
-        warnings.warn(
-            f"inclusion of length {L!r} crosses {n_cross} segment(s): no inclusion segment was added", stacklevel=2
-        )
     ia, ib = cn[:-1], cn[1:]
     ivec = (cs[1:] - cs[:-1])[:, None] * t
     iimg = pbc.image_shift(nodes[ia], ivec, nodes[ib], box, per)
