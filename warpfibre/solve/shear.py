@@ -7,6 +7,7 @@ geometry (Network) → model (build_model) → solve (direct / pcg) → response
 from __future__ import annotations
 
 import inspect
+import os
 import time
 from collections.abc import Iterable
 
@@ -17,7 +18,7 @@ from ..geometry.network import Network
 from ..model.beam import BeamOptions
 from ..model.network_model import NetworkModel, build_model
 from .direct import assemble_load, assemble_stiffness, check_mechanism, factorize, solve_direct
-from .operator import StiffnessOperator, resolve_device
+from .operator import PRECISIONS, StiffnessOperator, resolve_device
 from .results import EnergyBreakdown, ShearResult, affine_modulus, stress_modulus, wall_modulus
 
 SOLVERS = ("auto", "direct", "pcg")
@@ -32,6 +33,41 @@ def _check_gamma(gamma: float) -> float:
     if not np.isfinite(g) or g == 0.0:
         raise InputError(f"gamma={gamma!r}: must be a finite non-zero number")
     return g
+
+
+def _check_outputs(outputs) -> tuple[str, ...]:
+    """``outputs`` as a tuple of known names: one name alone (``"displacement"``) is one output, None none."""
+    if outputs is None:
+        return ()
+    if isinstance(outputs, str):
+        outputs = (outputs,)
+    try:
+        outputs = tuple(outputs)
+    except TypeError:
+        raise InputError(
+            f"outputs={outputs!r}: must be a name or a list of names from {', '.join(OUTPUTS)}, "
+            f"got {type(outputs).__name__}"
+        ) from None
+    for o in outputs:
+        if o not in OUTPUTS:
+            raise InputError(f"outputs: unknown output {o!r}; choose from {', '.join(OUTPUTS)}")
+    return outputs
+
+
+def _check_network(network) -> Network:
+    """A Network, or a path (str / PathLike) to one written by :func:`~warpfibre.geometry.io.save_network`."""
+    if isinstance(network, Network):
+        return network
+    if isinstance(network, (str, os.PathLike)):
+        from ..geometry.io import load_network
+
+        return load_network(network)
+    if isinstance(network, NetworkModel):
+        raise InputError("network: got a NetworkModel (already built); solve it with solve_model(model, gamma, ...)")
+    raise InputError(
+        f"network: must be a Network (wf.voronoi, wf.mikado, wf.network_from_arrays ...) or the path of a "
+        f".npz written by wf.save_network, got {type(network).__name__}"
+    )
 
 
 def choose_solver(model: NetworkModel, device: str, precision: str = "float64") -> str:
@@ -59,12 +95,18 @@ def solve_model(
     outputs: Iterable[str] = OUTPUTS,
     **solver_options,
 ) -> ShearResult:
-    """Solve an already built model (lets a sweep reuse the model/preconditioner)."""
+    """Solve an already built model (lets a sweep reuse the model/preconditioner).
+
+    Arguments as :func:`shear`; ``model`` comes from :func:`~warpfibre.model.build_model`.
+    """
+    if not isinstance(model, NetworkModel):
+        hint = "; pass a Network to shear(), or build_model(network, mu, kappa) first" if isinstance(
+            model, (Network, str, os.PathLike)) else ""
+        raise InputError(f"model: must be a NetworkModel (build_model), got {type(model).__name__}{hint}")
     gamma = _check_gamma(gamma)
-    outputs = tuple(outputs)
-    for o in outputs:
-        if o not in OUTPUTS:
-            raise InputError(f"outputs: unknown output {o!r}; choose from {', '.join(OUTPUTS)}")
+    outputs = _check_outputs(outputs)
+    if precision not in PRECISIONS:
+        raise InputError(f"precision={precision!r}: must be one of {', '.join(PRECISIONS)}")
     if solver not in SOLVERS:
         raise InputError(f"solver={solver!r}: must be one of {', '.join(SOLVERS)}")
     if solver == "auto":
@@ -173,6 +215,9 @@ def shear(
 ) -> ShearResult:
     """Small simple shear γ of ``network``; returns a :class:`ShearResult`.
 
+    network: a :class:`Network`, or the path (str / ``pathlib.Path``) of one
+    saved with :func:`~warpfibre.geometry.io.save_network`.
+
     mu, kappa: absolute stretching (EA, force) and bending (EI, force x
     length²) stiffness of the *base* fibres. The inclusion carries its own
     absolute values (set by :meth:`Network.with_inclusion`), and per-segment
@@ -185,10 +230,13 @@ def shear(
     solver: ``"direct"`` (SuperLU, CHOLMOD if installed), ``"pcg"``
     (matrix-free preconditioned CG on Warp) or ``"auto"``.
     device: ``"cpu"``, ``"cuda"``, ``"cuda:N"`` or ``"auto"``; precision:
-    ``"float64"`` or ``"float32"`` (PCG only).
+    ``"float64"`` or ``"float32"`` (PCG only; its default ``rtol`` is then
+    1e-5, the tightest float32 accepts, instead of 1e-8: see
+    :func:`~warpfibre.solve.pcg.solve_pcg`).
     outputs: which per-segment / per-node fields to keep (energies and moduli
     are always returned): any of ``segment_energy``, ``segment_forces``,
-    ``displacement``.
+    ``displacement``; one name alone (``outputs="displacement"``) is that one
+    output, ``()`` or None none.
     solver_options: passed to the solver (e.g. ``rtol``, ``preconditioner``
     for PCG, ``precond_cache`` (a
     :class:`~warpfibre.solve.preconditioners.update.PreconditionerCache`: one
@@ -196,6 +244,7 @@ def shear(
     ``refine``, ``symbolic`` (a
     :class:`~warpfibre.solve.direct.SymbolicCache`) for direct).
     """
+    network = _check_network(network)
     beam = BeamOptions(element=element, elements_per_segment=elements_per_segment, shear_ratio=shear_ratio)
     model = build_model(network, mu, kappa, boundary=boundary, joints=joints, beam=beam, prune_floating=prune_floating)
     return solve_model(model, gamma, solver=solver, device=device, precision=precision, outputs=outputs, **solver_options)
