@@ -152,3 +152,61 @@ def test_float32_easy_case():
     h = op.response(op.asarray(w_d), GAMMA)[1].sum()
     pot = lambda x: 0.5 * x @ (k @ x) - f @ x  # noqa: E731
     assert (pot(w) - pot(w_d)) / h <= 1e-5
+
+
+def test_maxiter_message_says_the_limit_was_reached_before_an_estimate():
+    """A strong preconditioner converges in < delay steps: the old message read 'maxiter ... energy-error
+    estimate inf' at a residual of 1e-14; it must say the limit was hit and what residual was reached."""
+    op = StiffnessOperator(_model("voronoi"))
+    with pytest.raises(ConvergenceError) as ei:
+        solve_pcg(op, GAMMA, preconditioner="schwarz", maxiter=5, delay=10)
+    msg = str(ei.value)
+    assert "iteration limit maxiter=5 was reached" in msg and "no energy-error estimate was formed" in msg
+    assert "estimate inf" not in msg
+    rel = ei.value.history["relative_residual"]
+    assert f"relative residual {rel:.3g}" in msg and rel < 1e-8  # the residual really was tiny
+    assert ei.value.history["status"] == "maxiter"
+
+
+def test_maxiter_message_with_an_estimate():
+    op = StiffnessOperator(_model("voronoi"))
+    with pytest.raises(ConvergenceError) as ei:
+        solve_pcg(op, GAMMA, preconditioner="jacobi", maxiter=30)
+    est = ei.value.history["energy_error_estimate"]
+    assert np.isfinite(est) and est > 1e-8
+    assert "iteration limit maxiter=30 was reached" in str(ei.value) and f"estimate {est:.3g}" in str(ei.value)
+
+
+@pytest.mark.parametrize("bad", [0, -3, 2.5, "10", True])
+def test_maxiter_must_be_a_positive_integer(bad):
+    op = StiffnessOperator(_model("voronoi"))
+    with pytest.raises(InputError, match="maxiter"):
+        solve_pcg(op, GAMMA, preconditioner="jacobi", maxiter=bad)
+
+
+def test_float32_default_rtol_is_reachable_and_met():
+    """precision='float32' with no rtol used to fail (default 1e-8 < the float32 floor 1e-5). The default is now
+    FLOAT32_MIN_RTOL, and the answer meets it when measured against the direct solve."""
+    import warpfibre as wf
+    from warpfibre.solve.pcg import FLOAT32_MIN_RTOL
+
+    net = _voronoi(n=300)
+    lc = float(net.segment_lengths().mean())
+    kappa = (1e-2 * lc) ** 2
+    r32 = wf.shear(net, kappa=kappa, precision="float32", outputs=())
+    assert r32.solver["rtol"] == FLOAT32_MIN_RTOL and r32.solver["precision"] == "float32"
+    r64 = wf.shear(net, kappa=kappa, solver="direct", outputs=())
+    # Π(w) − Π* = H(w) − H* ≥ 0 is the energy error; relative to H*
+    err = (r32.solver["potential"] - r64_potential(r64)) / r64.energy.total
+    assert -1e-10 <= err <= FLOAT32_MIN_RTOL
+    assert abs(r32.energy.total - r64.energy.total) <= FLOAT32_MIN_RTOL * r64.energy.total
+    with pytest.raises(InputError, match="leave rtol unset"):
+        wf.shear(net, kappa=kappa, precision="float32", rtol=1e-8)
+
+
+def r64_potential(res):
+    """Π* = −½ fᵀw* of the direct answer (from its fluctuation and the model)."""
+    op = StiffnessOperator(res.model)
+    ke = op.element_matrices()
+    f = assemble_load(res.model, ke, res.gamma)
+    return -0.5 * float(f @ res.fluctuation)

@@ -35,11 +35,15 @@ import time
 import numpy as np
 import warp as wp
 
+from ..checks import positive_int
 from ..errors import ConvergenceError, InputError
 from .operator import StiffnessOperator
 from .preconditioners import Preconditioner, build_preconditioner
 
-FLOAT32_MIN_RTOL = 1e-5  # inner tolerance of float32 corrections; float32 refuses a tighter rtol
+DEFAULT_RTOL = 1e-8  # default relative energy error in float64
+# inner tolerance of float32 corrections, the float32 default rtol, and the tightest rtol float32 accepts: below
+# it the refinement's estimate is not trustworthy (measured: it reported <= 1e-12 while the true error was 1e-6)
+FLOAT32_MIN_RTOL = 1e-5
 FLOAT32_MAX_CONTRAST = 1e10  # max/min element stiffness scale float32 accepts
 
 
@@ -265,12 +269,32 @@ class PCG:
         if status != "converged" or not np.all(np.isfinite(x)):
             hist = history()
             hist.update(info)
-            raise ConvergenceError(
-                f"PCG ({self.P.kind}, {op.precision}) did not reach rtol={rtol:g} in the energy: {status} after "
-                f"{k} steps (energy-error estimate {est:.3g}, relative residual {info['relative_residual']:.3g})",
-                hist,
-            )
+            raise ConvergenceError(self._failure_message(status, x, k, rtol, est, info, delay, k_start, stag,
+                                                         restarts_done), hist)
         return x, info
+
+    def _failure_message(self, status, x, k, rtol, est, info, delay, k_start, stag, restarts_done) -> str:
+        """What stopped the iteration, in words, with the achieved residual and estimate."""
+        rel = info["relative_residual"]
+        head = f"PCG ({self.P.kind}, {self.op.precision}) did not reach rtol={rtol:g} in the energy"
+        if not np.all(np.isfinite(x)):
+            return f"{head}: the solution is not finite after {k} steps (relative residual {rel:.3g})"
+        if np.isfinite(est):
+            est_txt = f"last energy-error estimate {est:.3g} (rtol {rtol:g})"
+        else:
+            est_txt = (f"no energy-error estimate was formed: it needs delay={delay} steps after the last "
+                       f"(re)start at step {k_start}")
+        if status == "maxiter":
+            hint = "raise maxiter (or lower delay to at most maxiter)" if not np.isfinite(est) else "raise maxiter"
+            return (f"{head}: the iteration limit maxiter={self.maxiter} was reached after {k} steps; "
+                    f"{est_txt}; relative residual {rel:.3g}; {hint}")
+        if status == "stagnated":
+            return (f"{head}: the energy-error estimate stagnated (no new minimum in {stag} steps) after {k} steps; "
+                    f"{est_txt}; relative residual {rel:.3g}")
+        if status == "drift":
+            return (f"{head}: the recursive residual drifted from the true residual f - Kw by more than rtol after "
+                    f"{restarts_done} restarts ({k} steps); {est_txt}; relative residual {rel:.3g}")
+        return f"{head}: {status} after {k} steps; {est_txt}; relative residual {rel:.3g}"
 
     def _true_residual(self, gamma: float, fh: np.ndarray) -> np.ndarray:
         """f − K x with the operator's own K (host float64 copy)."""
@@ -288,7 +312,7 @@ class PCG:
 def solve_pcg(
     op: StiffnessOperator,
     gamma: float,
-    rtol: float = 1e-8,
+    rtol: float | None = None,
     preconditioner: str = "auto",
     maxiter: int | None = None,
     x0: np.ndarray | None = None,
@@ -301,35 +325,42 @@ def solve_pcg(
 ) -> tuple[np.ndarray, dict]:
     """Solve K w = f(γ) by matrix-free PCG; returns (w float64 over free DOFs, info).
 
-    rtol: relative energy error, (H(w) − H*) / min(H, |Π|) (see module doc).
+    rtol: relative energy error, (H(w) − H*) / min(H, |Π|) (see module doc);
+    default ``DEFAULT_RTOL`` = 1e-8 in float64 and ``FLOAT32_MIN_RTOL`` = 1e-5
+    (the tightest it accepts) in float32.
     preconditioner: ``auto`` (= ``schwarz`` on the CPU, ``schwarz_device`` on
     CUDA; GenEO coarse space for Mikado, GDSW otherwise), ``none``, ``jacobi``, ``block_jacobi``, ``schwarz``,
     ``schwarz_device``, ``amg``; ``precond``: a prebuilt one
     (:func:`~warpfibre.solve.preconditioners.build_preconditioner`), reused
     across a sweep; precond_options: passed to the builder.
-    maxiter: default max(2000, 2 n). x0: warm start (e.g. the previous γ of a
+    maxiter: an integer >= 1, default max(2000, 2 n); running out of it raises
+    ConvergenceError saying so, with the residual reached. x0: warm start (e.g. the previous γ of a
     sweep, scaled). check_every: steps between host reads of the scalars
     (default 1 on the CPU, 10 on CUDA). delay: d of the energy-error estimate.
     graph: capture each block of ``check_every`` steps as a CUDA graph (device
     preconditioners only).
 
-    float32 operators are accepted for rtol ≥ 1e-5 and stiffness contrast
+    float32 operators are accepted for rtol ≥ 1e-5 (the float32 default) and stiffness contrast
     ≤ 1e10 (:func:`stiffness_contrast`), else refused with InputError; the
     float32 corrections are refined with float64 residuals and energies, and
     need a two-level preconditioner (``schwarz`` or ``amg``).
     """
-    if not (isinstance(rtol, (int, float)) and np.isfinite(rtol) and rtol > 0):
+    if rtol is None:
+        rtol = FLOAT32_MIN_RTOL if op.precision == "float32" else DEFAULT_RTOL
+    if isinstance(rtol, bool) or not (isinstance(rtol, (int, float)) and np.isfinite(rtol) and rtol > 0):
         raise InputError(f"rtol={rtol!r}: must be a positive finite number")
+    if maxiter is not None:
+        maxiter = positive_int("maxiter", maxiter)
     if op.precision == "float32":
         contrast = stiffness_contrast(op.model)
         if rtol < FLOAT32_MIN_RTOL:
-            raise InputError(f"rtol={rtol:g}: float32 PCG reaches at best rtol {FLOAT32_MIN_RTOL:g} in the energy; "
-                             f"use precision='float64'")
+            raise InputError(f"rtol={rtol:g}: float32 PCG reaches at best rtol {FLOAT32_MIN_RTOL:g} in the energy "
+                             f"(its default); leave rtol unset, or use precision='float64' for a tighter one")
         if contrast > FLOAT32_MAX_CONTRAST:
             raise InputError(f"precision='float32': this model's stiffness contrast {contrast:.3g} exceeds "
                              f"{FLOAT32_MAX_CONTRAST:g}, float32 K·u cannot resolve it; use precision='float64'")
     n = op.n
-    maxiter = int(maxiter or max(2000, 2 * n))
+    maxiter = maxiter or max(2000, 2 * n)
     if check_every is None:
         check_every = 1 if wp.get_device(op.device).is_cpu else 10
     if precond is None:
@@ -413,10 +444,12 @@ def _refine_float32(solver: PCG, gamma: float, rtol: float, x0, delay: int, max_
         "status": status,
     }
     if status != "converged":
+        what = (f"the limit of {max_outer} refinement steps was reached" if status == "maxiter"
+                else f"the energy rose in refinement step {len(gains)} ({status})")
         raise ConvergenceError(
-            f"float32 PCG with float64 refinement did not reach rtol={rtol:g}: {status} after {len(gains)} "
-            f"refinement steps (gains {gains})", out)
+            f"float32 PCG with float64 refinement did not reach rtol={rtol:g}: {what}; energy-error estimate "
+            f"{est:.3g}, relative residual {out['relative_residual']:.3g} (gains {gains})", out)
     return x, out
 
 
-__all__ = ["solve_pcg", "PCG", "stiffness_contrast"]
+__all__ = ["solve_pcg", "PCG", "stiffness_contrast", "DEFAULT_RTOL", "FLOAT32_MIN_RTOL"]
