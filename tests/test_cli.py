@@ -54,3 +54,31 @@ def test_export_recomputes_fields_and_matches_stored(tmp_path):
     st = open_store(tmp_path / "r.zarr")
     res = realisation_network(st.scene, 0, 0)
     np.testing.assert_array_equal(res.segment_energy, st.point_fields(0, 0)["segment_energy"])
+
+
+def _has_cuda() -> bool:
+    from warpfibre.solve.operator import init_warp
+
+    init_warp()
+    import warp as wp
+
+    return wp.is_cuda_available()
+
+
+def test_validate_cuda_device_on_a_machine_without_gpu(tmp_path, capsys):
+    """Real check on this machine (no monkeypatch); skipped where a GPU exists."""
+    import pytest
+
+    if _has_cuda():
+        pytest.skip("this machine has a CUDA device")
+    good = tiny_scene(tmp_path)
+    cuda = tmp_path / "cuda.toml"
+    cuda.write_text(good.read_text() + '\n[solver]\ndevice = "cuda"\n')
+    assert main(["validate", str(cuda)]) == 2
+    err = capsys.readouterr().err
+    assert 'solver.device = "cuda": no CUDA device is available on this machine' in err
+    auto = tmp_path / "auto.toml"
+    auto.write_text(good.read_text() + '\n[solver]\ndevice = "auto"\n')
+    assert main(["validate", str(auto)]) == 0
+    cap = capsys.readouterr()
+    assert "ok" in cap.out and "warning" in cap.err and "run on the CPU" in cap.err

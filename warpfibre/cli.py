@@ -169,9 +169,15 @@ def write_vtk(path, net, segment_energy: np.ndarray, displacement: np.ndarray | 
 
 # ------------------------------------------------------------------ commands
 def cmd_validate(args) -> int:
-    from .scene import load_scene
+    from .scene import device_problems, load_scene
+    from .scene.scene import SceneError
 
     scene = load_scene(args.scene)
+    problems, notes = device_problems(scene)
+    if problems:
+        raise SceneError(problems, source=scene.source)
+    for n in notes:
+        print(f"warpfibre: warning: {n}", file=sys.stderr)
     print(f"{args.scene}: ok")
     print(scene.summary())
     return 0

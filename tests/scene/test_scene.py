@@ -141,3 +141,61 @@ def test_file_network(tmp_path):
     (tmp_path / "b.toml").write_text('[network]\nkind = "file"\n[network.file]\npath = "nope.npz"\n[materials]\nkappa = 1e-4\n')
     with pytest.raises(SceneError, match="network.file.path"):
         load_scene(tmp_path / "b.toml")
+
+
+# ---------------------------------------------------------------- issue 13, item 9
+def test_angle_in_degrees_by_mistake_points_to_angle_deg():
+    probs = problems(BASE.replace("angle_deg = 30.0", "angle = 45.0"))
+    assert len(probs) == 1 and "inclusion.angle = 45.0" in probs[0]
+    assert "radians" in probs[0] and "inclusion.angle_deg" in probs[0]
+    # the same value as degrees, and as radians, both load
+    load_scene(BASE.replace("angle_deg = 30.0", "angle_deg = 45.0"))
+    assert load_scene(BASE.replace("angle_deg = 30.0", "angle = 0.785")).data["inclusion"]["angle"] == 0.785
+
+
+def test_swept_angle_in_degrees_by_mistake():
+    probs = problems(BASE.replace("angle_deg = 30.0", "angle = 0.1") + '[sweep]\n"inclusion.angle" = [0.0, 45.0]\n')
+    assert any("45.0" in p and "angle_deg" in p for p in probs)
+
+
+@pytest.mark.parametrize("length", ["length_over_lc = 0.5", "length = 0.01"])
+def test_inclusion_shorter_than_a_cell_is_refused(length):
+    probs = problems(BASE.replace("length_over_lc = 5.0", length))
+    assert len(probs) == 1 and "shorter than one cell" in probs[0] and probs[0].startswith("inclusion.length")
+    load_scene(BASE.replace("length_over_lc = 5.0", "length_over_lc = 1.0"))  # one cell is enough to validate
+
+
+def test_short_inclusion_in_a_sweep_names_the_point():
+    probs = problems(BASE + '[sweep]\n"inclusion.length_over_lc" = [0.2, 5.0]\n')
+    assert len(probs) == 1 and "shorter than one cell" in probs[0] and "sweep point 0" in probs[0]
+
+
+def test_float32_rtol_below_its_floor_is_refused_and_default_is_fine():
+    f32 = BASE + '[solver]\nmethod = "pcg"\nprecision = "float32"\n'
+    load_scene(f32)  # no rtol: float32's own default (1e-5) is used
+    load_scene(f32 + "rtol = 1e-5\n")
+    probs = problems(f32 + "rtol = 1e-8\n")
+    assert len(probs) == 1 and "solver.rtol = 1e-08" in probs[0] and "float32" in probs[0]
+
+
+def test_device_problems_cuda_without_gpu(monkeypatch):
+    import warpfibre.scene.scene as sc
+
+    monkeypatch.setattr(sc, "_cuda_device_count", lambda: 0)
+    for dev in ("cuda", "cuda:1"):
+        scene = load_scene(BASE + f'[solver]\ndevice = "{dev}"\n')  # a stored scene must load anywhere
+        probs, notes = sc.device_problems(scene)
+        assert len(probs) == 1 and f'solver.device = "{dev}"' in probs[0] and "no CUDA device" in probs[0]
+    probs, notes = sc.device_problems(load_scene(BASE + '[solver]\ndevice = "auto"\n'))
+    assert probs == [] and len(notes) == 1 and "CPU" in notes[0]
+    assert sc.device_problems(load_scene(BASE)) == ([], [])
+
+
+def test_device_problems_index_beyond_the_gpus(monkeypatch):
+    import warpfibre.scene.scene as sc
+
+    monkeypatch.setattr(sc, "_cuda_device_count", lambda: 2)
+    probs, _ = sc.device_problems(load_scene(BASE + '[solver]\ndevice = "cuda:2"\n'))
+    assert len(probs) == 1 and "2 CUDA device(s)" in probs[0]
+    assert sc.device_problems(load_scene(BASE + '[solver]\ndevice = "cuda:1"\n')) == ([], [])
+    assert sc.device_problems(load_scene(BASE + '[solver]\ndevice = "auto"\n')) == ([], [])

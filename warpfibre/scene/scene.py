@@ -35,6 +35,7 @@ __all__ = [
     "load_scene",
     "default_scene",
     "default_scene_text",
+    "device_problems",
     "resolve_network",
     "nominal_lc",
     "override_scene",
@@ -110,7 +111,7 @@ def _check_value(path: str, p: Param, v) -> tuple[Any, str | None]:
     lo_bad = p.lo is not None and (v <= p.lo if p.lo_open else v < p.lo)
     hi_bad = p.hi is not None and (v >= p.hi if p.hi_open else v > p.hi)
     if lo_bad or hi_bad:
-        return v, f"{path} = {v!r}: must be {p.describe_range()}"
+        return v, f"{path} = {v!r}: must be {p.describe_range()}" + (f" ({p.hint})" if p.hint else "")
     return v, None
 
 
@@ -681,6 +682,12 @@ def _check_point(cfg: dict, base_dir: Path) -> tuple[dict, list[str]]:
         problems.append(f"solver.precision = \"float32\": needs solver.method = \"pcg\" (the direct solver is float64), got method = {solver['method']!r}")
     if solver.get("rtol") is not None and solver["method"] == "direct":
         problems.append(f"solver.rtol = {solver['rtol']!r}: only used by method = \"pcg\" (method is \"direct\")")
+    if solver["precision"] == "float32" and solver.get("rtol") is not None:
+        from ..solve.pcg import FLOAT32_MIN_RTOL
+
+        if solver["rtol"] < FLOAT32_MIN_RTOL:
+            problems.append(f"solver.rtol = {solver['rtol']!r}: precision = \"float32\" reaches at best rtol "
+                            f"{FLOAT32_MIN_RTOL:g} (its default when rtol is not given); use float64 for a tighter one")
     dev = solver["device"]
     if not (dev in ("cpu", "cuda", "auto") or (dev.startswith("cuda:") and dev[5:].isdigit())):
         problems.append(f"solver.device = {_fmt(dev)}: must be 'cpu', 'cuda', 'cuda:N' or 'auto'")
@@ -692,11 +699,17 @@ def _check_point(cfg: dict, base_dir: Path) -> tuple[dict, list[str]]:
             Li = inclusion_length(inc, lc, resolved)
             th = inclusion_angle(inc)
             ext_x, ext_y = abs(Li * math.cos(th)), abs(Li * math.sin(th))
+            key = next(k for k in ("length", "length_over_lc", "length_over_L", "length_over_width") if inc.get(k) is not None)
             if ext_x > W * (1 + 1e-12) or ext_y > H * (1 + 1e-12):
-                key = next(k for k in ("length", "length_over_lc", "length_over_L", "length_over_width") if inc.get(k) is not None)
                 problems.append(
                     f"inclusion.{key} = {inc[key]!r}: the inclusion (L_i = {Li:.4g} at nominal l_c = {lc:.4g}, "
                     f"angle {th:.4g} rad) is longer than the box {W:.4g} x {H:.4g}"
+                )
+            elif math.isfinite(lc) and Li < lc:
+                problems.append(
+                    f"inclusion.{key} = {inc[key]!r}: the inclusion (L_i = {Li:.4g}) is shorter than one cell "
+                    f"(nominal l_c = {lc:.4g}): it would cross fewer than two segments on average and add no "
+                    f"inclusion segment; give L_i >= l_c (length_over_lc >= 1)"
                 )
     out = cfg["outputs"]
     if "delta_theta" in out["include"]:
@@ -707,6 +720,38 @@ def _check_point(cfg: dict, base_dir: Path) -> tuple[dict, list[str]]:
                 f"({0.5 * min(W, H):.4g})"
             )
     return resolved, problems
+
+
+def _cuda_device_count() -> int:
+    from ..solve.operator import init_warp
+
+    init_warp()
+    import warp as wp
+
+    return int(wp.get_cuda_device_count()) if wp.is_cuda_available() else 0
+
+
+def device_problems(scene) -> tuple[list[str], list[str]]:
+    """(problems, notes) of ``solver.device`` on *this* machine (``warpfibre validate``).
+
+    :func:`load_scene` checks only the form of the device string (a store's scene must load anywhere);
+    this checks that the device exists here: ``"cuda"`` / ``"cuda:N"`` without such a CUDA device is a
+    problem (a run here would fail), ``"auto"`` without one is a note (the solves would run on the CPU).
+    """
+    scene = load_scene(scene)
+    dev = scene.data["solver"]["device"]
+    if dev == "cpu":
+        return [], []
+    n = _cuda_device_count()
+    if dev == "auto":
+        return [], ([] if n else ['solver.device = "auto": no CUDA device on this machine; the solves would run on the CPU'])
+    index = 0 if dev == "cuda" else int(dev[5:])
+    if n == 0:
+        return [f"solver.device = {_fmt(dev)}: no CUDA device is available on this machine (a run here would fail); "
+                f"use 'cpu', or 'auto' (CUDA if available, else CPU)"], []
+    if index >= n:
+        return [f"solver.device = {_fmt(dev)}: this machine has {n} CUDA device(s) (cuda:0 to cuda:{n - 1})"], []
+    return [], []
 
 
 def delta_theta_edges(outputs: dict) -> np.ndarray:

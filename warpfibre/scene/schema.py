@@ -55,6 +55,7 @@ class Param:
     hi_open: bool = False
     sweepable: bool = True
     doc: str = ""
+    hint: str = ""  # appended to an out-of-range message (e.g. the unit the key expects)
 
     def describe_range(self) -> str:
         if self.choices:
@@ -104,7 +105,8 @@ SCHEMA: dict[str, dict[str, Any]] = {
         "length_over_lc": param("float", **_pos, doc="L_i / l_c with the measured l_c of each realisation"),
         "length_over_L": param("float", **_pos, doc="L_i / L (Mikado fibre length)"),
         "length_over_width": param("float", **_pos, hi=1.0, doc="L_i / W"),
-        "angle": param("float", lo=-math.pi, hi=math.pi, doc="theta_i in radians from the x axis"),
+        "angle": param("float", lo=-math.pi, hi=math.pi, doc="theta_i in radians from the x axis",
+                       hint="angle is in radians; for degrees use inclusion.angle_deg"),
         "angle_deg": param("float", lo=-180.0, hi=180.0, doc="theta_i in degrees"),
         "mu": param("float", **_pos, doc="absolute mu_i (EA)"),
         "mu_ratio": param("float", **_pos, doc="mu_i / mu"),
