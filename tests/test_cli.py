@@ -82,3 +82,35 @@ def test_validate_cuda_device_on_a_machine_without_gpu(tmp_path, capsys):
     assert main(["validate", str(auto)]) == 0
     cap = capsys.readouterr()
     assert "ok" in cap.out and "warning" in cap.err and "run on the CPU" in cap.err
+
+
+def test_export_scale_must_be_finite(tmp_path, capsys):
+    """--scale nan used to write NaN coordinates into the VTK file."""
+    import math
+
+    import pytest
+
+    from warpfibre.errors import InputError
+    from warpfibre.cli import write_vtk
+
+    scene = tiny_scene(tmp_path, realisations=1, angles=[0.0])
+    out = tmp_path / "res.zarr"
+    assert main(["run", str(scene), "--out", str(out), "--quiet"]) == 0
+    capsys.readouterr()
+    for bad in ("nan", "inf", "-inf"):
+        vtk = tmp_path / f"bad_{bad}.vtk"
+        assert main(["export", str(out), "--realisation", "0", "--vtk", str(vtk), f"--scale={bad}"]) == 2
+        assert "--scale" in capsys.readouterr().err and not vtk.exists()
+    vtk = tmp_path / "ok.vtk"
+    assert main(["export", str(out), "--realisation", "0", "--vtk", str(vtk), "--scale", "0"]) == 0
+    text = vtk.read_text()
+    pts = text.split("POINTS ")[1].split("LINES")[0].splitlines()[1:]
+    xy = np.array([[float(v) for v in line.split()] for line in pts if line.strip()])
+    assert xy.size and np.isfinite(xy).all()
+    from warpfibre.store import open_store
+
+    net = open_store(out).network(0, 0)
+    if net is not None:  # scale 0 draws the undeformed network: first points are the nodes of node i
+        np.testing.assert_allclose(xy[0::2, :2], net.nodes[net.segments[:, 0]], atol=1e-11)
+    with pytest.raises(InputError, match="scale"):
+        write_vtk(tmp_path / "x.vtk", net, np.zeros((1, 3)), None, math.nan)

@@ -124,10 +124,23 @@ def standard_figure(store, path) -> Path:
 
 
 # ------------------------------------------------------------------ VTK
+def _check_scale(scale) -> float:
+    try:
+        v = float(scale)
+    except (TypeError, ValueError):
+        v = math.nan
+    if isinstance(scale, bool) or not math.isfinite(v):
+        raise InputError(f"--scale {scale!r}: the deformation factor must be a finite number "
+                         f"(0 = undeformed; leave it out for max |u| = 5 % of the box)")
+    return v
+
+
 def write_vtk(path, net, segment_energy: np.ndarray, displacement: np.ndarray | None, scale: float,
               gamma: float = 0.0, boundary: str = "walls") -> Path:
     """VTK legacy polydata: one 2-point polyline per segment (periodic images drawn unbroken),
-    deformed by ``scale`` x displacement; cell data: energies by mode, normalised total, family, fibre."""
+    deformed by ``scale`` x displacement (a finite number; 0 draws the undeformed network); cell data:
+    energies by mode, normalised total, family, fibre."""
+    _check_scale(scale)
     segs = net.segments
     m = segs.shape[0]
     p0 = net.nodes[segs[:, 0]]
@@ -225,6 +238,8 @@ def cmd_show(args, store=None) -> int:
 def cmd_export(args) -> int:
     from .store import open_store
 
+    if args.scale is not None:
+        _check_scale(args.scale)  # before any store access or recompute
     st = open_store(args.store)
     P, R = st.shape
     k, i = args.realisation, args.point
@@ -291,7 +306,7 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("--realisation", type=int, required=True)
     e.add_argument("--point", type=int, default=0)
     e.add_argument("--vtk", required=True, help="output .vtk file")
-    e.add_argument("--scale", type=float, default=None, help="deformation factor (default: max |u| = 5%% of W)")
+    e.add_argument("--scale", type=float, default=None, help="deformation factor, a finite number (default: max |u| = 5%% of W)")
     run_opts(p, False)
     return p
 
