@@ -54,3 +54,63 @@ def test_export_recomputes_fields_and_matches_stored(tmp_path):
     st = open_store(tmp_path / "r.zarr")
     res = realisation_network(st.scene, 0, 0)
     np.testing.assert_array_equal(res.segment_energy, st.point_fields(0, 0)["segment_energy"])
+
+
+def _has_cuda() -> bool:
+    from warpfibre.solve.operator import init_warp
+
+    init_warp()
+    import warp as wp
+
+    return wp.is_cuda_available()
+
+
+def test_validate_cuda_device_on_a_machine_without_gpu(tmp_path, capsys):
+    """Real check on this machine (no monkeypatch); skipped where a GPU exists."""
+    import pytest
+
+    if _has_cuda():
+        pytest.skip("this machine has a CUDA device")
+    good = tiny_scene(tmp_path)
+    cuda = tmp_path / "cuda.toml"
+    cuda.write_text(good.read_text() + '\n[solver]\ndevice = "cuda"\n')
+    assert main(["validate", str(cuda)]) == 2
+    err = capsys.readouterr().err
+    assert 'solver.device = "cuda": no CUDA device is available on this machine' in err
+    auto = tmp_path / "auto.toml"
+    auto.write_text(good.read_text() + '\n[solver]\ndevice = "auto"\n')
+    assert main(["validate", str(auto)]) == 0
+    cap = capsys.readouterr()
+    assert "ok" in cap.out and "warning" in cap.err and "run on the CPU" in cap.err
+
+
+def test_export_scale_must_be_finite(tmp_path, capsys):
+    """--scale nan used to write NaN coordinates into the VTK file."""
+    import math
+
+    import pytest
+
+    from warpfibre.errors import InputError
+    from warpfibre.cli import write_vtk
+
+    scene = tiny_scene(tmp_path, realisations=1, angles=[0.0])
+    out = tmp_path / "res.zarr"
+    assert main(["run", str(scene), "--out", str(out), "--quiet"]) == 0
+    capsys.readouterr()
+    for bad in ("nan", "inf", "-inf"):
+        vtk = tmp_path / f"bad_{bad}.vtk"
+        assert main(["export", str(out), "--realisation", "0", "--vtk", str(vtk), f"--scale={bad}"]) == 2
+        assert "--scale" in capsys.readouterr().err and not vtk.exists()
+    vtk = tmp_path / "ok.vtk"
+    assert main(["export", str(out), "--realisation", "0", "--vtk", str(vtk), "--scale", "0"]) == 0
+    text = vtk.read_text()
+    pts = text.split("POINTS ")[1].split("LINES")[0].splitlines()[1:]
+    xy = np.array([[float(v) for v in line.split()] for line in pts if line.strip()])
+    assert xy.size and np.isfinite(xy).all()
+    from warpfibre.store import open_store
+
+    net = open_store(out).network(0, 0)
+    if net is not None:  # scale 0 draws the undeformed network: first points are the nodes of node i
+        np.testing.assert_allclose(xy[0::2, :2], net.nodes[net.segments[:, 0]], atol=1e-11)
+    with pytest.raises(InputError, match="scale"):
+        write_vtk(tmp_path / "x.vtk", net, np.zeros((1, 3)), None, math.nan)
