@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import xarray as xr
 
@@ -54,3 +56,109 @@ def test_export_recomputes_fields_and_matches_stored(tmp_path):
     st = open_store(tmp_path / "r.zarr")
     res = realisation_network(st.scene, 0, 0)
     np.testing.assert_array_equal(res.segment_energy, st.point_fields(0, 0)["segment_energy"])
+
+
+# ------------------------------------------------------------ data safety
+def test_overwrite_of_the_working_directory_is_refused(tmp_path, monkeypatch, capsys):
+    scene = tiny_scene(tmp_path, realisations=1, angles=[0.0])
+    (tmp_path / "thesis.tex").write_text("years of work")
+    monkeypatch.chdir(tmp_path)
+    assert main(["run", scene.name, "--out", ".", "--overwrite", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "--out '.': exists and is not a warpfibre results store" in err and "--overwrite" not in err.split(":", 2)[2]
+    assert (tmp_path / "thesis.tex").read_text() == "years of work" and scene.is_file()
+
+
+def test_a_locked_store_is_refused(tmp_path):
+    from warpfibre.store import StoreLock
+
+    scene = tiny_scene(tmp_path, realisations=1, angles=[0.0])
+    out = tmp_path / "r.zarr"
+    cli("run", scene, "--out", out, "--quiet")
+    with StoreLock.acquire(out):
+        r = cli("run", scene, "--out", out, "--quiet", check=False)
+    assert r.returncode == 2 and "is being written by another run (pid" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_show_export_and_resume_verify_what_they_read(tmp_path, capsys):
+    scene = tiny_scene(tmp_path, outputs=["energies", "segment_energy", "displacement", "geometry"],
+                       realisations=3, angles=[0.0, 45.0])
+    out = tmp_path / "r.zarr"
+    assert main(["run", str(scene), "--out", str(out), "--quiet"]) == 0
+    fig = str(tmp_path / "f.png")
+    (out / "dH_over_H0" / "c" / "0" / "2").unlink()
+    (out / "H" / "c" / "1" / "1").write_bytes(b"not a chunk")
+    (out / "realisations" / "r00000" / "p0001" / "displacement" / "c" / "0" / "0").write_bytes(b"bad")
+    capsys.readouterr()
+    assert main(["show", str(out), "--figure", fig]) == 4
+    o = capsys.readouterr()
+    assert "dH_over_H0: point 0, realisation 2: chunk missing" in o.err
+    assert "H: point 1, realisation 1: chunk unreadable" in o.err and "Traceback" not in o.err
+    row0 = next(line for line in o.out.splitlines() if line.strip().startswith("0 "))
+    assert " 2/3 " in row0  # the damaged point is not counted (nor averaged) as finished
+    vtk = str(tmp_path / "n.vtk")
+    assert main(["export", str(out), "--realisation", "0", "--point", "1", "--vtk", vtk]) == 4
+    assert "realisations/r00000/p0001" in capsys.readouterr().err and not Path(vtk).exists()
+    assert main(["run", str(scene), "--out", str(out), "--resume", "--quiet"]) == 0
+    o = capsys.readouterr().out
+    assert "verification:" in o and "3 ok, 0 failed, 3 already finished" in o
+    assert main(["show", str(out), "--figure", fig]) == 0
+    assert main(["export", str(out), "--realisation", "0", "--point", "1", "--vtk", vtk]) == 0
+
+
+def test_failed_points_give_a_non_zero_exit_every_time(tmp_path, capsys):
+    p = tmp_path / "f.toml"
+    p.write_text('[network]\nkind = "mikado"\n[network.mikado]\nn_fibres = 4\nlength = 1.0\nwidth = 3.0\n'
+                 '[materials]\nkappa = 1e-6\n[ensemble]\nrealisations = 2\n')
+    out = str(tmp_path / "r.zarr")
+    assert main(["run", str(p), "--out", out, "--quiet"]) == 3
+    capsys.readouterr()
+    assert main(["run", str(p), "--out", out, "--quiet"]) == 3  # re-running an all-failed store
+    o = capsys.readouterr().out
+    assert "2 already finished (2 of them failed in an earlier run)" in o and "2 of 2 point(s) failed" in o
+    assert main(["show", out, "--figure", str(tmp_path / "f.png")]) == 3
+    assert "failed: point 0, realisation 0: NetworkCannotBearShear" in capsys.readouterr().out
+
+
+def test_path_errors_are_path_errors(tmp_path, capsys):
+    assert main(["show", str(tmp_path / "missing.zarr")]) == 2
+    assert "'" + str(tmp_path / "missing.zarr") + "': no such file or directory" in capsys.readouterr().err
+    (tmp_path / "plain").mkdir()
+    assert main(["show", str(tmp_path / "plain")]) == 2
+    assert "not a warpfibre results store" in capsys.readouterr().err
+
+
+def test_export_vtk_of_a_scene_without_inclusion(tmp_path):
+    """The README's example: a scene with no [inclusion] (fields not stored: export recomputes the point)."""
+    text = tiny_scene(tmp_path).read_text()
+    text = text.replace('[inclusion]\nlength_over_lc = 4.0\nangle_deg = 0.0\nmu_ratio = 1e3\nlb_ratio = 1e2\n', "")
+    text = text.replace('"inclusion.angle_deg" = [0.0, 45.0]', '"materials.lb_over_lc" = [1e-2]')
+    (tmp_path / "plain.toml").write_text(text.replace("realisations = 3", "realisations = 1"))
+    out = tmp_path / "r.zarr"
+    cli("run", tmp_path / "plain.toml", "--out", out, "--quiet")
+    r = cli("export", out, "--realisation", "0", "--vtk", tmp_path / "n.vtk", check=False)
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "n.vtk").read_text().startswith("# vtk DataFile")
+
+
+def test_unwritable_outputs_are_refused_before_any_compute(tmp_path, capsys, monkeypatch):
+    import warpfibre.run as run_mod
+
+    scene = tiny_scene(tmp_path, realisations=1, angles=[0.0])
+    (tmp_path / "afile").write_text("x")
+    assert main(["run", str(scene), "--out", str(tmp_path / "afile" / "r.zarr"), "--quiet"]) == 2
+    assert "--out" in capsys.readouterr().err and not (tmp_path / "afile").is_dir()
+    out = str(tmp_path / "r.zarr")
+    assert main(["run", str(scene), "--out", out, "--quiet"]) == 0
+    capsys.readouterr()
+    assert main(["show", out, "--figure", str(tmp_path / "afile" / "f.png")]) == 2
+    o = capsys.readouterr()
+    assert "--figure" in o.err and o.out == ""  # nothing was computed or printed
+    monkeypatch.setattr(run_mod, "realisation_network", lambda *a: (_ for _ in ()).throw(AssertionError("computed")))
+    assert main(["export", out, "--realisation", "0", "--vtk", str(tmp_path / "no" / "dir" / "n.vtk")]) == 2
+    err = capsys.readouterr().err
+    assert "--vtk" in err and "does not exist" in err
+    # a failed --workers check leaves no store folder behind
+    for bad in ("abc", "0"):
+        assert main(["run", str(scene), "--out", str(tmp_path / f"w{bad}.zarr"), "--workers", bad, "--quiet"]) == 2
+        assert "--workers" in capsys.readouterr().err and not (tmp_path / f"w{bad}.zarr").exists()

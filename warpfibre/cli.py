@@ -5,6 +5,12 @@
     warpfibre validate SCENE.toml
     warpfibre show RESULTS.zarr [--figure FIG.png]
     warpfibre export RESULTS.zarr --realisation K [--point P] --vtk FILE.vtk [--scale F]
+
+Exit status: 0 everything ok; 2 bad input (a scene, path or option: the
+message names it, nothing was computed); 3 some points failed (their
+reasons are printed); 4 the store is damaged (missing or unreadable
+chunks, listed by array, point and realisation; ``warpfibre run
+SCENE --out STORE --resume`` recomputes them).
 """
 
 from __future__ import annotations
@@ -20,6 +26,8 @@ import numpy as np
 from .errors import InputError
 
 DEFAULT_STORE = "warpfibre-default.zarr"
+EXIT_FAILED = 3  # some points failed
+EXIT_DAMAGED = 4  # missing or unreadable chunks
 
 
 # ------------------------------------------------------------------ tables
@@ -39,11 +47,15 @@ def _fmt_pm(m: float, se: float) -> str:
     return f"{m:.4g} ± {se:.2g}"
 
 
-def summary_table(store) -> tuple[list[str], list[list[str]], dict]:
-    """(header, rows, stats) of a store: per sweep point mean ± standard error over ok realisations."""
+def summary_table(store, status: np.ndarray | None = None) -> tuple[list[str], list[list[str]], dict]:
+    """(header, rows, stats) of a store: per sweep point mean ± standard error over ok realisations.
+
+    status: the (point, realisation) status to use (default: the store's); :func:`cmd_show` passes it
+    with damaged points set to pending, so they are not counted as ok.
+    """
     g = store.group
     attrs = store.attrs
-    status = store.status()
+    status = store.status() if status is None else status
     paths = list(attrs.get("sweep_paths", []))
     quantities = [q for q in ("dH_over_H0", "G_over_affine", "G", "H", "nonaffine_mean") if q in g]
     if "dH_over_H0" in g:  # G_affine of a composite is dominated by the inclusion: not informative
@@ -51,7 +63,7 @@ def summary_table(store) -> tuple[list[str], list[list[str]], dict]:
     header = ["point", *paths, "ok", "failed", *quantities]
     rows, stats = [], {q: [] for q in quantities}
     coords = {p: np.asarray(g[p][...]) for p in paths}
-    data = {q: np.asarray(g[q][...], dtype=np.float64) for q in quantities}
+    data = {q: np.asarray(store.values(q), dtype=np.float64) for q in quantities}
     for i in range(status.shape[0]):
         okm = status[i] == 1
         row = [str(i)] + [_short(coords[p][i]) for p in paths]
@@ -77,7 +89,7 @@ def format_table(header: list[str], rows: list[list[str]]) -> str:
 
 
 # ------------------------------------------------------------------ figure
-def standard_figure(store, path) -> Path:
+def standard_figure(store, path, status: np.ndarray | None = None) -> Path:
     """δH/H₀ (if there is an inclusion) and G/G_affine vs the main swept parameter, mean ± s.e."""
     import matplotlib
 
@@ -86,7 +98,7 @@ def standard_figure(store, path) -> Path:
 
     g = store.group
     attrs = store.attrs
-    status = store.status()
+    status = store.status() if status is None else status
     paths = list(attrs.get("sweep_paths", []))
     coords = {p: np.asarray(g[p][...]) for p in paths}
     numeric = [p for p in paths if coords[p].dtype.kind in "iuf"]
@@ -100,7 +112,7 @@ def standard_figure(store, path) -> Path:
     for i in range(P):
         groups.setdefault(tuple(_short(coords[p][i]) for p in others), []).append(i)
     for ax, q in zip(axes[0], panels):
-        vals = np.asarray(g[q][...], dtype=np.float64)
+        vals = np.asarray(store.values(q), dtype=np.float64)
         for key, idx in groups.items():
             x = coords[xpath][idx].astype(float) if xpath else np.arange(len(idx))
             ms = [_mean_se(vals[i][status[i] == 1]) for i in idx]
@@ -185,40 +197,74 @@ def _run(scene, out, args) -> int:
     summary = run_scene(scene, out, resume=True, overwrite=args.overwrite, workers=args.workers,
                         scheduler=args.scheduler, progress=not args.quiet)
     print(summary)
-    return 0 if summary.failed == 0 else 3
+    return 0 if summary.failed_total == 0 else EXIT_FAILED
 
 
 def cmd_run(args) -> int:
     from .scene import load_scene
+    from .store import check_writable
 
+    check_writable(args.out, "--out", directory=True)
     scene = load_scene(args.scene)
     if not args.quiet:
         print(scene.summary())
     return _run(scene, args.out, args)
 
 
-def cmd_show(args, store=None) -> int:
-    from .store import open_store
+def _damage_report(damage, limit: int = 20) -> str:
+    pts = sorted({(d.point, d.realisation) for d in damage})
+    lines = [f"damaged: {len(damage)} missing or unreadable chunk(s) in {len(pts)} finished point(s):"]
+    lines += [f"  {d}" for d in damage[:limit]]
+    if len(damage) > limit:
+        lines.append(f"  ... and {len(damage) - limit} more")
+    lines.append("  (re-run the scene with --resume on this store to recompute them)")
+    return "\n".join(lines)
 
+
+def _default_figure(store_path) -> Path:
+    return Path(str(Path(store_path)).rstrip("/").removesuffix(".zarr") + ".png")
+
+
+def cmd_show(args, store=None) -> int:
+    from .store import PENDING, check_writable, open_store, read_lock
+
+    fig = Path(args.figure) if getattr(args, "figure", None) else _default_figure(args.store if store is None else store.path)
+    check_writable(fig, "--figure")
     st = store or open_store(args.store)
-    header, rows, _ = summary_table(st)
+    damage = st.verify()
+    status = st.status()
+    for d in damage:
+        status[d.point, d.realisation] = PENDING  # not counted as finished
+    header, rows, _ = summary_table(st, status)
     a = st.attrs
     print(f"{a.get('scene_name')}: {a.get('n_points')} point(s) x {a.get('n_realisations')} realisation(s); "
           f"mean ± standard error over finished realisations")
     print(format_table(header, rows))
-    fig = Path(args.figure) if getattr(args, "figure", None) else Path(str(Path(st.path)).removesuffix(".zarr") + ".png")
-    standard_figure(st, fig)
+    standard_figure(st, fig, status)
     print(f"figure: {fig}")
+    lock = read_lock(st.path)
+    if lock is not None:
+        from .store.lock import describe
+
+        print(f"note: a run is writing this store ({describe(lock)}); pending points may still finish")
+    elif (status == PENDING).any():
+        print(f"note: {int((status == PENDING).sum())} point(s) not computed yet (re-run the scene to finish them)")
     reasons = st.reasons()
-    bad = np.argwhere(st.status() == 2)
+    bad = np.argwhere(status == 2)
     for i, k in bad[:5]:
         print(f"failed: point {i}, realisation {k}: {reasons[i, k]}")
-    return 0
+    if len(bad) > 5:
+        print(f"failed: ... and {len(bad) - 5} more (the store's `reason` array)")
+    if damage:
+        print(_damage_report(damage), file=sys.stderr)
+        return EXIT_DAMAGED
+    return EXIT_FAILED if len(bad) else 0
 
 
 def cmd_export(args) -> int:
-    from .store import open_store
+    from .store import FAILED, OK, Damage, check_writable, open_store
 
+    check_writable(args.vtk, "--vtk")
     st = open_store(args.store)
     P, R = st.shape
     k, i = args.realisation, args.point
@@ -226,14 +272,29 @@ def cmd_export(args) -> int:
         raise InputError(f"--realisation {k}: must be in [0, {R - 1}]")
     if not 0 <= i < P:
         raise InputError(f"--point {i}: must be in [0, {P - 1}]")
+    status = st.status()[i, k]
+    if status == FAILED:
+        print(f"warpfibre: error: realisation {k}, point {i} failed: {st.reasons()[i, k]}", file=sys.stderr)
+        return EXIT_FAILED
+    damage = [d for d in st.verify() if (d.point, d.realisation) == (i, k)]
+    fields, net = {}, None
+    try:
+        fields = st.point_fields(k, i)
+        net = st.network(k, i)
+    except Exception as e:  # noqa: BLE001 - an unreadable ragged chunk
+        damage.append(Damage(st.point_group_path(k, i), i, k, f"unreadable ({type(e).__name__}: {e})"))
+    if damage:
+        print(_damage_report(damage), file=sys.stderr)
+        return EXIT_DAMAGED
     scene = st.scene
     cfg = scene.point_config(i)
-    fields = st.point_fields(k, i)
-    net = st.network(k, i)
     se, u = fields.get("segment_energy"), fields.get("displacement")
     if net is None or se is None or u is None:  # not stored: recompute this one point (deterministic)
         from .run import realisation_network
 
+        if status != OK:
+            print(f"note: realisation {k}, point {i} is not computed in the store yet; computing it here",
+                  file=sys.stderr)
         res = realisation_network(scene, k, i)
         net, se, u = res.network, res.segment_energy, res.displacement
     gamma = cfg["loading"]["gamma"]
@@ -249,15 +310,18 @@ def cmd_export(args) -> int:
 
 def cmd_default(args) -> int:
     from .scene import default_scene
-    from .store import open_store
+    from .store import check_writable, open_store
 
+    out = args.out or DEFAULT_STORE
+    check_writable(out, "--out", directory=True)
+    check_writable(_default_figure(out), "figure")
     scene = default_scene()
     print(scene.summary())
-    out = args.out or DEFAULT_STORE
     rc = _run(scene, out, args)
     args.figure = None
-    cmd_show(args, open_store(out))
-    return rc
+    args.store = out
+    rc_show = cmd_show(args, open_store(out))
+    return rc or rc_show
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -267,7 +331,8 @@ def _parser() -> argparse.ArgumentParser:
     def run_opts(q, out_required):
         q.add_argument("--out", required=out_required, help="results store (zarr folder)")
         q.add_argument("--resume", action="store_true", help="continue an interrupted run (re-running does too)")
-        q.add_argument("--overwrite", action="store_true", help="replace a store written by another scene")
+        q.add_argument("--overwrite", action="store_true",
+                       help="replace a warpfibre store written by another scene (never anything else)")
         q.add_argument("--workers", default=None, help="N dask worker processes, or 'gpu' (one per GPU)")
         q.add_argument("--scheduler", default=None, help="address of an existing dask scheduler")
         q.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -59,7 +59,8 @@ import numpy as np
 
 from .errors import InputError
 from .scene.scene import Scene, delta_theta_edges, inclusion_angle, inclusion_length, load_scene
-from .store.layout import ResultStore
+from .store.layout import FAILED, ResultStore, _rmdir_if_empty, check_target
+from .store.lock import StoreLock
 
 __all__ = ["RunSummary", "Solve", "run_scene", "solve_realisation", "realisation_network", "point_result"]
 
@@ -334,18 +335,22 @@ def _check_hooks(hooks) -> dict:
 
 
 def solve_realisation(scene: Scene, store: ResultStore | str | Path, realisation: int, points=None,
-                      hooks=None) -> dict:
+                      hooks=None, lock_token: str | None = None) -> dict:
     """Solve and write the given (default: pending) points of one realisation.
 
     A failing point is written as failed with its reason and the others go on.
     hooks: ``{name: callable(Solve) -> None | {array: values}}`` (module docstring).
+    lock_token: the token of the owning run's :class:`~warpfibre.store.StoreLock`
+    (dask workers get it with ``store`` as a path): every write first checks
+    that the store is still locked with it, so a worker never writes into a
+    store another run has taken over.
     Returns ``{"realisation", "ok", "failed", "seconds", "reasons"}``.
     """
     t0 = time.perf_counter()
     scene = load_scene(scene)
     hooks = _check_hooks(hooks)
     if not isinstance(store, ResultStore):
-        store = ResultStore(Path(store), mode="r+")
+        store = ResultStore(Path(store), mode="r+", lock_token=lock_token)
     if points is None:
         points = store.pending(hooks).get(int(realisation), [])
     cache = _RealisationCache(seed=scene.seed(realisation), full=bool(hooks))
@@ -402,18 +407,37 @@ class RunSummary:
     workers: str = "serial"
     device: str = "cpu"
     reasons: dict = field(default_factory=dict)
+    failed_before: int = 0  # points that failed in earlier runs (not retried: failures are deterministic)
+    repaired: list = field(default_factory=list)  # Damage found on reopening (those points were recomputed)
+
+    @property
+    def failed_total(self) -> int:
+        """Failed points in the store after this run (this run's and earlier runs')."""
+        return self.failed + self.failed_before
 
     def __str__(self) -> str:
         total = self.n_points * self.n_realisations
-        lines = [
+        earlier = f" ({self.failed_before} of them failed in an earlier run)" if self.failed_before else ""
+        lines = []
+        if self.repaired:
+            pts = sorted({(d.realisation, d.point) for d in self.repaired})
+            lines.append(f"verification: {len(self.repaired)} damaged chunk(s) in {len(pts)} finished point(s); "
+                         "recomputed:")
+            lines += [f"  {d}" for d in self.repaired[:10]]
+            if len(self.repaired) > 10:
+                lines.append(f"  ... and {len(self.repaired) - 10} more")
+        lines += [
             f"{self.done + self.failed} point solves in {self.seconds:.1f} s ({self.workers}, {self.device}): "
-            f"{self.done} ok, {self.failed} failed, {self.skipped} already finished, of {total}",
+            f"{self.done} ok, {self.failed} failed, {self.skipped} already finished{earlier}, of {total}",
             f"results: {self.store}",
         ]
         for (k, i), r in list(self.reasons.items())[:5]:
             lines.append(f"  failed: realisation {k}, point {i}: {r}")
         if len(self.reasons) > 5:
             lines.append(f"  ... and {len(self.reasons) - 5} more (see the store's `reason` array)")
+        if self.failed_total:
+            lines.append(f"{self.failed_total} of {total} point(s) failed "
+                         f"(`warpfibre show {self.store}` lists the reasons)")
         return "\n".join(lines)
 
 
@@ -522,7 +546,15 @@ def run_scene(
 
     resume: reuse an existing store written by the same scene, skipping
     finished work (a store of another scene raises
-    :class:`~warpfibre.store.StoreMismatch` unless ``overwrite``).
+    :class:`~warpfibre.store.StoreMismatch` unless ``overwrite``). A
+    reopened store is verified first: finished points with missing or
+    unreadable chunks are recomputed (``summary.repaired`` lists them).
+    overwrite only ever replaces a warpfibre results store (scene
+    fingerprint present, no foreign files in it, not the working or home
+    directory or the scene's folder); anything else is refused
+    (:func:`~warpfibre.store.check_target`). The run holds the store's lock
+    (:class:`~warpfibre.store.StoreLock`) throughout: a second run on the
+    same store is refused with :class:`~warpfibre.store.StoreLocked`.
     resume=False with an existing store of the same scene also needs
     ``overwrite`` (it is never silently discarded). workers: ``None``/``1``
     serial, ``N`` a LocalCluster of N processes, ``"gpu"`` one worker per
@@ -542,24 +574,48 @@ def run_scene(
     out = Path(out)
     if not resume and not overwrite and out.exists():
         raise InputError(f"--out {str(out)!r}: exists; pass --resume to continue it or --overwrite to replace it")
-    store = ResultStore.prepare(out, scene, overwrite=overwrite)
-    todo = store.pending(hooks)
-    P, R = scene.n_points, scene.n_realisations
-    summary = RunSummary(store=out, n_points=P, n_realisations=R)
-    summary.skipped = P * R - sum(len(v) for v in todo.values())
-    gpus = 0
+    workers, gpus = _resolve_workers(workers)  # every argument is checked before the store is touched
+    check_target(out, scene, overwrite=overwrite)
+    created = not out.exists()
+    out.mkdir(parents=True, exist_ok=True)
+    try:
+        lock = StoreLock.acquire(out)  # held for the whole run: a second writer is refused
+    except BaseException:
+        if created:
+            _rmdir_if_empty(out)
+        raise
+    try:
+        return _run_locked(scene, out, lock, overwrite, workers, gpus, scheduler, progress, hooks)
+    finally:
+        lock.release()
+
+
+def _resolve_workers(workers) -> tuple[int | None, int]:
+    """(number of workers or None for serial, GPUs used) from ``workers`` (None, N, "N" or "gpu")."""
     if workers == "gpu":
         gpus = _gpu_count()
         if gpus == 0:
             raise InputError("--workers gpu: no CUDA device is available (use --workers N for CPU processes)")
-        workers = gpus
-    elif workers is not None:
-        try:
-            workers = int(workers)
-        except (TypeError, ValueError):
-            raise InputError(f"--workers {workers!r}: must be a positive integer or 'gpu'") from None
-        if workers < 1:
-            raise InputError(f"--workers {workers!r}: must be a positive integer or 'gpu'")
+        return gpus, gpus
+    if workers is None:
+        return None, 0
+    try:
+        n = int(workers)
+    except (TypeError, ValueError):
+        raise InputError(f"--workers {workers!r}: must be a positive integer or 'gpu'") from None
+    if n < 1:
+        raise InputError(f"--workers {workers!r}: must be a positive integer or 'gpu'")
+    return n, 0
+
+
+def _run_locked(scene, out: Path, lock: StoreLock, overwrite, workers, gpus, scheduler, progress, hooks) -> RunSummary:
+    store = ResultStore.prepare(out, scene, overwrite=overwrite, lock=lock)
+    todo = store.pending(hooks)
+    P, R = scene.n_points, scene.n_realisations
+    summary = RunSummary(store=out, n_points=P, n_realisations=R, repaired=list(store.repaired))
+    summary.skipped = P * R - sum(len(v) for v in todo.values())
+    summary.failed_before = int(sum(1 for i, k in zip(*np.nonzero(store.status() == FAILED))
+                                    if int(i) not in todo.get(int(k), ())))
     from .solve.operator import resolve_device
 
     summary.device = os.environ.get(DEVICE_ENV) or ("cuda (one per worker)" if gpus else resolve_device(scene.data["solver"]["device"]))
@@ -582,7 +638,7 @@ def run_scene(
             for k, pts in todo.items():
                 account(solve_realisation(scene, store, k, pts, hooks))
         elif todo:
-            summary.workers = _run_dask(scene, store, todo, workers, scheduler, gpus, account, hooks)
+            summary.workers = _run_dask(scene, store, todo, workers, scheduler, gpus, account, hooks, lock.token)
     finally:
         bar.close()
         summary.seconds = time.perf_counter() - t0
@@ -597,7 +653,8 @@ def run_scene(
     return summary
 
 
-def _run_dask(scene, store, todo, workers, scheduler, gpus, account, hooks=None) -> str:
+def _run_dask(scene, store, todo, workers, scheduler, gpus, account, hooks=None, lock_token=None) -> str:
+    """Solve ``todo`` on dask; the workers write their chunks under the caller's lock (``lock_token``)."""
     from dask.distributed import Client, LocalCluster, as_completed
 
     cluster = None
@@ -614,7 +671,7 @@ def _run_dask(scene, store, todo, workers, scheduler, gpus, account, hooks=None)
         root = _cache_root()
         cache_dir = root / "workers" if root else Path.home() / ".cache" / "warpfibre" / "warp-workers"
         client.register_plugin(__getattr__("WorkerSetup")(str(cache_dir), str(root) if root else None, gpus))
-        futures = [client.submit(solve_realisation, scene, str(store.path), k, pts, hooks or None,
+        futures = [client.submit(solve_realisation, scene, str(store.path), k, pts, hooks or None, lock_token,
                                  key=f"realisation-{k}", pure=False)
                    for k, pts in todo.items()]
         for fut in as_completed(futures):

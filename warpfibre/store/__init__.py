@@ -8,7 +8,11 @@
 """
 
 from .durable import DurableStore, remove_partial_files
+from .lock import LOCK_NAME, StoreLock, StoreLocked, read_lock
 from .layout import (
+    Damage,
+    check_target,
+    check_writable,
     FAILED,
     FAMILIES,
     MODES,
@@ -23,6 +27,13 @@ from .layout import (
 )
 
 __all__ = [
+    "Damage",
+    "LOCK_NAME",
+    "StoreLock",
+    "StoreLocked",
+    "check_target",
+    "check_writable",
+    "read_lock",
     "DurableStore",
     "FAILED",
     "FAMILIES",

@@ -35,7 +35,8 @@ import numpy as np
 import zarr
 
 from ..errors import InputError
-from .durable import DurableStore, remove_partial_files
+from .durable import PARTIAL_SUFFIX, DurableStore, remove_partial_files
+from .lock import LOCK_NAME, StoreLock, check_lock
 from ..checks import jsonable as _jsonable
 
 __all__ = [
@@ -47,6 +48,9 @@ __all__ = [
     "Var",
     "ResultStore",
     "StoreMismatch",
+    "Damage",
+    "check_target",
+    "check_writable",
     "variables",
     "open_store",
     "provenance",
@@ -56,7 +60,7 @@ PENDING, OK, FAILED = 0, 1, 2
 STATUS_MEANINGS = {PENDING: "pending", OK: "ok", FAILED: "failed"}
 FAMILIES = ("all", "base", "inclusion")
 MODES = ("total", "stretch", "bend", "shear")
-STORE_FORMAT = 1
+STORE_FORMAT = 2  # 2: an ok point has a chunk in every result array (fill values written too)
 REALISATIONS_GROUP = "realisations"
 ANALYSIS_GROUP = "analysis"
 HOOKS_GROUP = "hooks"
@@ -65,6 +69,23 @@ _TMP_PREFIX = "_tmp_"
 
 class StoreMismatch(InputError):
     """The store exists and was written by a different scene (or is not a warpfibre store)."""
+
+
+@dataclass(frozen=True, order=True)
+class Damage:
+    """A chunk a finished point should have that is missing or cannot be decoded."""
+
+    array: str
+    point: int
+    realisation: int
+    problem: str  # "missing", "unreadable", ...
+
+    def __str__(self) -> str:
+        return f"{self.array}: point {self.point}, realisation {self.realisation}: chunk {self.problem}"
+
+
+# root arrays every ok point of a format-1 store wrote (it skipped chunks equal to the fill value)
+_ALWAYS_WRITTEN_V1 = ("H", "G", "G_affine", "G_over_affine", "l_c", "kappa", "l_b", "n_nodes", "n_segments")
 
 
 @dataclass(frozen=True)
@@ -181,8 +202,10 @@ class ResultStore:
 
     path: Path
     mode: str = "r"
+    lock_token: str | None = None
     _group: Any = field(default=None, repr=False)
     _arrays: dict = field(default_factory=dict, repr=False)
+    repaired: list = field(default_factory=list)
 
     # ----------------------------------------------------------- opening
     @property
@@ -199,50 +222,72 @@ class ResultStore:
     def array(self, name: str) -> zarr.Array:
         a = self._arrays.get(name)
         if a is None:
-            a = self._arrays[name] = self.group[name]
+            with _all_chunks():
+                a = self._arrays[name] = self.group[name]
         return a
 
     @classmethod
-    def prepare(cls, path, scene, *, overwrite: bool = False) -> "ResultStore":
+    def prepare(cls, path, scene, *, overwrite: bool = False, lock: StoreLock | None = None) -> "ResultStore":
         """Open ``path`` for running ``scene``: create it, or reopen it if the same scene wrote it.
 
-        A store written by a different scene (other fingerprint) or a
-        non-empty directory that is not a warpfibre store raises
-        :class:`StoreMismatch` unless ``overwrite``.
+        A store written by a different scene (other fingerprint) raises
+        :class:`StoreMismatch` unless ``overwrite``. Anything that is not a
+        warpfibre results store (a file, a non-empty folder without the scene
+        fingerprint) is refused even with ``overwrite`` (:func:`check_target`).
+        lock: the :class:`StoreLock` the caller holds on ``path`` for the
+        whole run (its writes check it); without one, the lock is taken for
+        the duration of this call only. A reopened store is verified
+        (:meth:`verify`): ok points with missing or unreadable chunks are
+        reset to pending (listed in :attr:`repaired`) so they are recomputed.
         """
         path = Path(path)
-        if path.exists():
-            fp, name = _read_fingerprint(path)
+        check_target(path, scene, overwrite=overwrite)
+        created = not path.exists()
+        path.mkdir(parents=True, exist_ok=True)
+        own = lock is None
+        try:
+            lk = StoreLock.acquire(path) if own else lock
+        except BaseException:
+            if created:
+                _rmdir_if_empty(path)
+            raise
+        ok = False
+        try:
+            lk.check()
+            check_target(path, scene, overwrite=overwrite)  # again, under the lock
+            fp, _ = _read_fingerprint(path)
+            st = None
             if fp == scene.fingerprint and not overwrite:
-                st = cls(path, mode="r+")
+                st = cls(path, mode="r+", lock_token=None if own else lk.token)
                 if st.attrs.get("layout_complete"):
                     remove_partial_files(path)
                     _remove_tmp_analyses(path)
-                    return st
-            elif not overwrite:
-                if fp is None and path.is_dir() and not any(path.iterdir()):
-                    pass
-                elif fp is None:
-                    raise StoreMismatch(
-                        f"--out {str(path)!r}: exists and is not a warpfibre results store; "
-                        "choose another path or pass --overwrite to replace it"
-                    )
+                    st.repaired = st.reset_damaged()
                 else:
-                    raise StoreMismatch(
-                        f"--out {str(path)!r}: was written by a different scene ({name!r}, fingerprint {fp[:12]}) "
-                        f"than {scene.name!r} ({scene.fingerprint[:12]}); pass --overwrite to replace it "
-                        "or choose another path"
-                    )
-            if path.is_dir():
-                shutil.rmtree(path)
-            else:
-                path.unlink()
-        return cls._create(path, scene)
+                    st = None
+            if st is None:
+                if fp is not None:  # ours: remove the store's own entries only (check_target vetted them)
+                    _remove_store_entries(path)
+                st = cls._create(path, scene)
+                st.lock_token = None if own else lk.token
+            ok = True
+        finally:
+            if own:
+                lk.release()
+            if created and not ok:
+                _rmdir_if_empty(path)
+        return st
 
     @classmethod
     def _create(cls, path: Path, scene) -> "ResultStore":
         store = DurableStore(path)
-        root = zarr.open_group(store=store, mode="w")
+        # mode "a" (any root zarr.json was removed): zarr's mode "w" would delete everything in the
+        # folder, the lock and foreign files included. The fingerprint goes in first, so even an
+        # interrupted creation is provably ours.
+        root = zarr.open_group(store=store, mode="a", attributes={
+            "store_format": STORE_FORMAT, "scene_name": scene.name, "scene_fingerprint": scene.fingerprint,
+            "result_arrays": [v.name for v in variables(scene)], "sweep_paths": scene.sweep_paths,
+            "layout_complete": False})
         P, R = scene.n_points, scene.n_realisations
         paths = scene.sweep_paths
         coords = " ".join(["seed", *paths])
@@ -300,6 +345,7 @@ class ResultStore:
             "point_labels": [scene.point_label(i) for i in range(P)],
             "sweep_paths": paths,
             "outputs": list(scene.outputs),
+            "result_arrays": [v.name for v in variables(scene)],
             "n_points": P,
             "n_realisations": R,
             "created": now,
@@ -326,11 +372,11 @@ class ResultStore:
         return tuple(self.array("status").shape)
 
     def status(self) -> np.ndarray:
-        """(point, realisation) int8: 0 pending, 1 ok, 2 failed."""
-        return np.asarray(self.array("status")[...])
+        """(point, realisation) int8: 0 pending, 1 ok, 2 failed (an unreadable chunk reads as pending)."""
+        return self.values("status")
 
     def reasons(self) -> np.ndarray:
-        r = self.array("reason")[...]
+        r = self.values("reason")
         return np.array(np.asarray(r).tolist(), dtype=object).reshape(self.shape)
 
     def pending(self, hooks=()) -> dict[int, list[int]]:
@@ -363,8 +409,11 @@ class ResultStore:
         run's solve hooks returned; stored in the point's group under
         ``hooks/<name>/`` (read back with :meth:`hook_results`).
         """
-        k, i = int(realisation), int(point)
-        hooks = hooks or {}
+        self._check_lock()
+        with _all_chunks():
+            self._write_point(int(realisation), int(point), scalars, fields, geometry, hooks or {})
+
+    def _write_point(self, k: int, i: int, scalars: dict, fields, geometry, hooks: dict) -> None:
         if fields or geometry is not None or hooks:
             g = self.group.require_group(f"{REALISATIONS_GROUP}/r{k:05d}")
             pg = g.create_group(f"p{i:04d}", overwrite=True)
@@ -382,19 +431,141 @@ class ResultStore:
                                   [f"{key}_dim{d}" for d in range(max(a.ndim, 1))])
                     if a.ndim == 0:  # zarr has no 0-d arrays here: stored as (1,), read back as 0-d
                         hg[key].attrs["scalar"] = True
-        for name, value in scalars.items():
-            if value is None:
+        # every result array gets this point's chunk (fill value where there is no value), so that
+        # verify() can tell a missing chunk (damage) from a value equal to the fill value
+        for name in self.result_arrays():
+            if name in ("status", "reason"):
                 continue
+            value = scalars.get(name)
+            if value is None:
+                a = self.array(name)
+                value = np.full(a.shape[2:], a.fill_value, dtype=a.dtype) if a.ndim > 2 else a.fill_value
             self.array(name)[i, k] = value
         self.array("reason")[i, k] = ""
         DurableStore.sync()
         self.array("status")[i, k] = OK
 
     def write_failure(self, realisation: int, point: int, reason: str) -> None:
+        """Mark (realisation, point) failed with ``reason`` (written before the status chunk)."""
+        self._check_lock()
         k, i = int(realisation), int(point)
-        self.array("reason")[i, k] = str(reason)[:2000] or "failed"
-        DurableStore.sync()
-        self.array("status")[i, k] = FAILED
+        with _all_chunks():
+            self.array("reason")[i, k] = str(reason)[:2000] or "failed"
+            DurableStore.sync()
+            self.array("status")[i, k] = FAILED
+
+    def _check_lock(self) -> None:
+        if self.lock_token is not None:
+            check_lock(self.path, self.lock_token)
+
+    def result_arrays(self) -> list[str]:
+        """Names of the root (point, realisation, ...) arrays of this store (status and reason included)."""
+        names = self.attrs.get("result_arrays")
+        if names is None:  # stores of format 1
+            names = [n for n, a in self.group.arrays()
+                     if len(a.metadata.dimension_names or ()) >= 2
+                     and tuple(a.metadata.dimension_names[:2]) == ("point", "realisation")]
+        return list(names)
+
+    # ------------------------------------------------------ verification
+    def values(self, name: str) -> np.ndarray:
+        """All of root array ``name``; chunks that cannot be decoded read as the fill value.
+
+        (:meth:`verify` reports them; this only keeps readers from failing on one bad chunk.)
+        """
+        a = self.array(name)
+        try:
+            return np.asarray(a[...])
+        except Exception:  # noqa: BLE001 - a corrupt chunk: read chunk by chunk, skipping bad ones
+            out = np.full(a.shape, a.fill_value, dtype=a.dtype) if a.dtype.kind != "T" else \
+                np.full(a.shape, "", dtype=object)
+            for i in range(a.shape[0]):
+                for k in range(a.shape[1]):
+                    try:
+                        out[i, k] = np.asarray(a[i, k])
+                    except Exception:  # noqa: BLE001
+                        pass
+            return out
+
+    def verify(self, ragged: bool | str = True) -> list[Damage]:
+        """Every chunk a finished point should have: present and decodable.
+
+        An ok point must have its chunk in every root result array (and, with
+        ``ragged``, the per-point arrays its scene's outputs store, which
+        ``ragged="decode"`` also reads back); a failed point its ``reason``
+        chunk. Presence is checked on disk (a missing
+        chunk would silently read as the fill value); decoding reads each
+        array once and only goes chunk by chunk where that fails. Returns the
+        problems found, each naming the array and (point, realisation);
+        ``[]`` if the store is intact. Stores of format 1 (which skipped
+        chunks equal to the fill value) are checked for decodability and
+        for the arrays every ok point wrote.
+        """
+        damage: list[Damage] = []
+        status, bad = self._checked("status")
+        for i, k in bad:
+            damage.append(Damage("status", i, k, "unreadable"))
+        fmt = int(self.attrs.get("store_format", 1))
+        done = status == OK
+        for name in self.result_arrays():
+            if name == "status":
+                continue
+            if fmt < 2 and name not in _ALWAYS_WRITTEN_V1:
+                need = status == FAILED if name == "reason" else np.zeros_like(done)
+            else:
+                need = (status == OK) | (status == FAILED) if name == "reason" else done
+            try:
+                a = self.array(name)
+            except Exception as e:  # noqa: BLE001 - unreadable array metadata
+                damage += [Damage(name, int(i), int(k), f"array metadata unreadable ({type(e).__name__})")
+                           for i, k in np.argwhere(need)]
+                continue
+            for i, k in np.argwhere(need):
+                if not _chunk_file(self.path / name, a, int(i), int(k)).is_file():
+                    damage.append(Damage(name, int(i), int(k), "missing"))
+            _, bad = self._checked(name)
+            damage += [Damage(name, i, k, "unreadable") for i, k in bad if need[i, k]]
+        if ragged:
+            fields = [f for f in ("segment_energy", "displacement", "nonaffine") if f in self.attrs.get("outputs", [])]
+            if "geometry" in self.attrs.get("outputs", []):
+                fields += ["nodes", "segments", "image", "family", "fibre", "wall"]
+            for i, k in np.argwhere(done):
+                base = self.path / self.point_group_path(int(k), int(i))
+                for f in fields:
+                    problem = _ragged_problem(base / f, strict=fmt >= 2)
+                    if problem is None and ragged == "decode":
+                        try:
+                            self.group[f"{self.point_group_path(int(k), int(i))}/{f}"][...]
+                        except Exception as e:  # noqa: BLE001 - whatever zarr / numcodecs raise
+                            problem = f"unreadable ({type(e).__name__})"
+                    if problem:
+                        damage.append(Damage(f"{self.point_group_path(int(k), int(i))}/{f}", int(i), int(k), problem))
+        return sorted(set(damage))
+
+    def _checked(self, name: str) -> tuple[np.ndarray, list[tuple[int, int]]]:
+        """(values, [(point, realisation) of chunks that do not decode]) of root array ``name``."""
+        a = self.array(name)
+        try:
+            return np.asarray(a[...]), []
+        except Exception:  # noqa: BLE001
+            pass
+        vals, bad = self.values(name), []
+        for i in range(a.shape[0]):
+            for k in range(a.shape[1]):
+                try:
+                    a[i, k]
+                except Exception:  # noqa: BLE001
+                    bad.append((i, k))
+        return vals, bad
+
+    def reset_damaged(self, damage: list[Damage] | None = None) -> list[Damage]:
+        """Mark every point :meth:`verify` finds damaged as pending (so a run recomputes it); returns the damage."""
+        damage = self.verify(ragged="decode") if damage is None else damage
+        with _all_chunks():
+            st = self.array("status")
+            for i, k in sorted({(d.point, d.realisation) for d in damage}):
+                st[i, k] = PENDING
+        return damage
 
     # ------------------------------------------------------ derived data
     def has_hook_result(self, name: str, realisation: int, point: int) -> bool:
@@ -504,7 +675,15 @@ class ResultStore:
 
         a = self.attrs
         base = Path(a["scene_dir"]) if a.get("scene_dir") else None
-        return load_scene(a["scene"], source=a.get("scene_source"), base_dir=base)
+        # as_dict() keeps absent optional tables as null (e.g. "inclusion": null), which a scene
+        # document cannot spell: leave them out, as the scene file did
+        doc = {k: v for k, v in a["scene"].items() if v is not None}
+        scene = load_scene(doc, source=a.get("scene_source"), base_dir=base)
+        if a.get("scene_fingerprint") and scene.fingerprint != a["scene_fingerprint"]:
+            raise InputError(
+                f"store {str(self.path)!r}: the stored scene does not reproduce the store's fingerprint "
+                f"({scene.fingerprint[:12]} != {a['scene_fingerprint'][:12]}); cannot recompute its networks")
+        return scene
 
     def point_fields(self, realisation: int, point: int) -> dict[str, np.ndarray]:
         """The ragged arrays stored for one (realisation, point): {} if none."""
@@ -541,6 +720,15 @@ class ResultStore:
         return xr.open_zarr(self.path)
 
 
+def _all_chunks():
+    """zarr config under which arrays write every chunk, even one equal to the fill value.
+
+    (By default zarr skips such chunks, and a missing chunk reads as the fill value: the store could
+    not tell "never written" from "written as NaN / 0 / ''".)
+    """
+    return zarr.config.set({"array.write_empty_chunks": True})
+
+
 def _write_ragged(group, name: str, arr: np.ndarray, dims: list[str] | None = None) -> None:
     arr = np.ascontiguousarray(arr)
     dims = dims or _RAGGED_DIMS.get(name, [f"{name}_dim{d}" for d in range(arr.ndim)])
@@ -575,6 +763,34 @@ def _write_geometry(group, net) -> None:
                         "periodic": [bool(p) for p in net.periodic], "kind": str(net.kind)})
 
 
+def _chunk_file(array_dir: Path, a, i: int, k: int) -> Path:
+    """The file holding chunk (i, k, 0, ...) of root array ``a`` (chunks of one point x one realisation)."""
+    enc = a.metadata.chunk_key_encoding
+    idx = [str(i), str(k)] + ["0"] * (a.ndim - 2)
+    sep = getattr(enc, "separator", "/")
+    if getattr(enc, "name", "default") == "v2":
+        return array_dir / sep.join(idx)
+    return array_dir / sep.join(["c", *idx])
+
+
+def _ragged_problem(d: Path, strict: bool) -> str | None:
+    """Why the ragged array folder ``d`` is incomplete (None if it is fine)."""
+    meta = d / "zarr.json"
+    if not meta.is_file():
+        return "missing (no array)"
+    if not strict:
+        return None
+    try:
+        m = json.loads(meta.read_text())
+        shape = m["shape"]
+    except (OSError, ValueError, KeyError):
+        return "array metadata unreadable"
+    if all(shape) and shape:
+        if not (d / "/".join(["c"] + ["0"] * len(shape))).is_file():
+            return "missing"
+    return None
+
+
 def _remove_tmp_analyses(path: Path) -> None:
     parent = Path(path) / ANALYSIS_GROUP
     if parent.is_dir():
@@ -597,7 +813,159 @@ def _read_fingerprint(path: Path) -> tuple[str | None, str | None]:
 def open_store(path, mode: str = "r") -> ResultStore:
     """Open an existing results store for reading (``mode='r'``) or writing (``'r+'``)."""
     path = Path(path)
+    if not path.exists():
+        raise InputError(f"store {str(path)!r}: no such file or directory")
+    if not path.is_dir():
+        raise InputError(f"store {str(path)!r}: is a file, not a warpfibre results store (a zarr folder)")
     fp, _ = _read_fingerprint(path)
     if fp is None:
         raise InputError(f"store {str(path)!r}: not a warpfibre results store (no scene fingerprint in zarr.json)")
     return ResultStore(path, mode=mode)
+
+
+# -------------------------------------------------------- target safety
+def _store_entries(path: Path) -> tuple[list[Path], list[Path]]:
+    """(entries that belong to the store at ``path``, entries that do not), top level only.
+
+    The store's own entries are ``zarr.json``, the lock, leftovers of
+    interrupted writes, and the arrays and groups it wrote: those named in
+    its consolidated metadata plus the ``realisations`` / ``analysis``
+    groups, each a folder holding a zarr ``zarr.json``. Anything else (a
+    user's file or folder) is foreign.
+    """
+    try:
+        meta = json.loads((path / "zarr.json").read_text())
+    except (OSError, ValueError):
+        meta = {}
+    names = {n.split("/")[0] for n in ((meta.get("consolidated_metadata") or {}).get("metadata") or {})}
+    names |= {REALISATIONS_GROUP, ANALYSIS_GROUP}
+    if not meta.get("consolidated_metadata"):  # an interrupted creation: the root arrays it made so far
+        names |= {v for v in meta.get("attributes", {}).get("result_arrays", [])}
+        names |= _COORDINATE_NAMES | set(meta.get("attributes", {}).get("sweep_paths", []))
+    ours, foreign = [], []
+    for e in sorted(path.iterdir()):
+        n = e.name
+        if n == "zarr.json" or n.startswith(LOCK_NAME) or n.endswith(PARTIAL_SUFFIX):
+            ours.append(e)
+        elif n in names and e.is_dir() and not e.is_symlink() and (e / "zarr.json").is_file():
+            ours.append(e)
+        else:
+            foreign.append(e)
+    return ours, foreign
+
+
+_COORDINATE_NAMES = {"point", "realisation", "seed", "family", "mode", "r_over_lc", "r_edges_over_lc"}
+
+
+def _is_within(a: Path, b: Path) -> bool:
+    """Whether ``b`` is ``a`` or inside it."""
+    try:
+        b.relative_to(a)
+        return True
+    except ValueError:
+        return False
+
+
+def check_target(path, scene=None, *, overwrite: bool = False) -> None:
+    """Refuse an ``--out`` that warpfibre must not write (or, with ``overwrite``, replace).
+
+    Allowed: a path that does not exist (its nearest existing parent must be
+    a writable folder), an empty folder, a warpfibre store of the same
+    scene, and (with ``overwrite``) a warpfibre store of another scene. A
+    file, a non-empty folder without a scene fingerprint, the working
+    directory, the home directory, a folder holding the scene file, any
+    parent of these, and a store with files that are not its own are
+    refused with :class:`StoreMismatch` (overwrite changes none of that:
+    nothing is deleted unless it is provably a store warpfibre wrote).
+    """
+    path = Path(path)
+    where = f"--out {str(path)!r}"
+    check_writable(path, "--out", directory=True)
+    if not path.exists():
+        return
+    if not path.is_dir():
+        raise StoreMismatch(f"{where}: is a file, not a warpfibre results store; choose another path")
+    fp, name = _read_fingerprint(path)
+    if fp is None:
+        if any(not e.name.startswith(LOCK_NAME) for e in path.iterdir()):
+            raise StoreMismatch(
+                f"{where}: exists and is not a warpfibre results store (no scene fingerprint in its zarr.json); "
+                "warpfibre writes only into a new or empty folder or a store it wrote. Choose another path.")
+        return
+    if scene is not None and fp == scene.fingerprint and not overwrite:
+        return
+    if not overwrite:
+        raise StoreMismatch(
+            f"{where}: was written by a different scene ({name!r}, fingerprint {fp[:12]}) than "
+            f"{getattr(scene, 'name', None)!r} ({getattr(scene, 'fingerprint', '?')[:12]}); pass --overwrite to "
+            "replace it or choose another path")
+    # --overwrite deletes: never a folder the user is working in, or one holding the scene or anything else
+    real = path.resolve()
+    protected = {"the working directory": Path.cwd().resolve(), "the home directory": Path.home().resolve()}
+    src = getattr(scene, "source", None)
+    if src and Path(src).is_file():
+        protected["the folder of the scene file"] = Path(src).resolve().parent
+    for what, p in protected.items():
+        if _is_within(real, p):
+            raise StoreMismatch(f"{where} --overwrite: refusing to replace {str(real)!r}: it is {what} or a parent "
+                                f"of it ({str(p)!r}); choose another path")
+    _, foreign = _store_entries(path)
+    if foreign:
+        shown = ", ".join(repr(e.name) for e in foreign[:5]) + (f" and {len(foreign) - 5} more" if len(foreign) > 5 else "")
+        raise StoreMismatch(f"{where} --overwrite: refusing to replace the store: it also holds {shown}, which "
+                            "warpfibre did not write; move them out first or choose another path")
+
+
+def check_writable(path, what: str, *, directory: bool = False) -> None:
+    """Raise :class:`InputError` (naming ``what`` and the path) unless ``path`` can be created or written.
+
+    directory: ``path`` is a folder to create or reuse (else a file to create or replace).
+    """
+    p = Path(path)
+    where = f"{what} {str(p)!r}"
+    if p.exists():
+        if directory and not p.is_dir():
+            return  # check_target says what is wrong with it
+        if not directory and p.is_dir():
+            raise InputError(f"{where}: is a folder; give a file name")
+        target = p if p.is_dir() else p
+        if not os.access(target, os.W_OK) or (p.is_dir() and not os.access(p, os.X_OK)):
+            raise InputError(f"{where}: is not writable")
+        return
+    parent = p.absolute().parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        raise InputError(f"{where}: cannot be created: {str(parent)!r} is a file, not a folder")
+    if not directory and parent != p.absolute().parent:
+        raise InputError(f"{where}: cannot be written: the folder {str(p.absolute().parent)!r} does not exist")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise InputError(f"{where}: cannot be created: the folder {str(parent)!r} is not writable")
+
+
+def _remove_store_entries(path: Path) -> None:
+    """Delete the entries of the store at ``path`` that are its own (never the lock, never foreign files).
+
+    The root ``zarr.json`` (holding the fingerprint) goes last, so an
+    interrupted removal still leaves a folder that is provably ours.
+    """
+    ours, _ = _store_entries(path)
+    root_meta = None
+    for e in ours:
+        if e.name.startswith(LOCK_NAME):
+            continue
+        if e.name == "zarr.json":
+            root_meta = e
+        elif e.is_dir() and not e.is_symlink():
+            shutil.rmtree(e)
+        else:
+            e.unlink(missing_ok=True)
+    if root_meta is not None:
+        root_meta.unlink(missing_ok=True)
+
+
+def _rmdir_if_empty(path: Path) -> None:
+    try:
+        path.rmdir()
+    except OSError:
+        pass
