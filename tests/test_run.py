@@ -18,7 +18,7 @@ from warpfibre.geometry import network_stats, voronoi
 from warpfibre.run import run_scene, solve_realisation
 from warpfibre.scene import load_scene
 from warpfibre.errors import InputError
-from warpfibre.store import FAILED, OK, ResultStore, StoreMismatch, open_store
+from warpfibre.store import FAILED, LOCK_NAME, OK, ResultStore, StoreMismatch, open_store
 
 
 def test_serial_run_matches_direct_shear(tmp_path):
@@ -175,10 +175,16 @@ def test_overrides_are_recorded_as_the_scene_that_ran(tmp_path):
         run_scene(path, tmp_path / "r.zarr", progress=False)
 
 
-def test_dask_equals_serial(tmp_path):
+def test_dask_equals_serial(tmp_path, monkeypatch):
+    from distributed import Client
+
     scene = tiny_scene(tmp_path, outputs=["energies", "segment_energy", "delta_theta"], realisations=3)
     run_scene(scene, tmp_path / "serial.zarr", progress=False, hooks={"probe": _probe_hook})
+    tokens, submit = [], Client.submit
+    monkeypatch.setattr(Client, "submit", lambda self, fn, *a, **k: tokens.append(a[5]) or submit(self, fn, *a, **k))
     s = run_scene(scene, tmp_path / "dask.zarr", workers=2, progress=False, hooks={"probe": _probe_hook})
+    # the workers wrote under the parent's lock (its token, checked before every write); released after
+    assert len(set(tokens)) == 1 and len(tokens[0]) == 32 and not (tmp_path / "dask.zarr" / LOCK_NAME).exists()
     assert s.done == 6 and "LocalCluster" in s.workers
     assert_same_results(tmp_path / "serial.zarr", tmp_path / "dask.zarr", rtol=1e-12)
     ha, hb = open_store(tmp_path / "serial.zarr").hook_results("probe"), open_store(tmp_path / "dask.zarr").hook_results("probe")
@@ -287,6 +293,28 @@ def test_gpu_worker_placement(tmp_path, monkeypatch):
     monkeypatch.setattr(run_mod, "_gpu_count", lambda: 0)
     with pytest.raises(InputError, match="no CUDA device"):
         run_scene(tiny_scene(tmp_path), tmp_path / "gpu.zarr", workers="gpu", progress=False)
+    assert not (tmp_path / "gpu.zarr").exists()  # refused before the store folder was made
+
+
+def test_two_runs_on_one_store_one_is_refused(tmp_path):
+    """The issue's race: a second `run` while the first is writing is refused; the first finishes intact."""
+    scene = tiny_scene(tmp_path, outputs=["energies"], realisations=2, angles=[0.0])
+    ref = tmp_path / "ref.zarr"
+    run_scene(scene, ref, progress=False)
+    out = tmp_path / "r.zarr"
+    first = _start(scene, out, {"WARPFIBRE_STORE_SYNC": "0"})
+    try:
+        assert _wait_for(lambda: (out / LOCK_NAME).exists(), 120)
+        first.send_signal(signal.SIGSTOP)  # the first run holds the lock, paused wherever it is
+        second = subprocess.run([sys.executable, "-m", "warpfibre.cli", "run", str(scene), "--out", str(out),
+                                 "--quiet"], capture_output=True, text=True)
+        assert second.returncode == 2, second.stdout + second.stderr
+        assert f"is being written by another run (pid {first.pid} on host" in second.stderr
+    finally:
+        first.send_signal(signal.SIGCONT)
+    assert first.wait(120) == 0
+    assert_same_results(ref, out)
+    assert not (out / LOCK_NAME).exists()
 
 
 def test_pcg_sweep_updates_one_preconditioner_per_realisation(tmp_path, monkeypatch):
