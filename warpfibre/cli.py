@@ -62,7 +62,7 @@ def summary_table(store, status: np.ndarray | None = None) -> tuple[list[str], l
         quantities.remove("G_over_affine")
     header = ["point", *paths, "ok", "failed", *quantities]
     rows, stats = [], {q: [] for q in quantities}
-    coords = {p: np.asarray(g[p][...]) for p in paths}
+    coords = {p: store.values(p) for p in paths}
     data = {q: np.asarray(store.values(q), dtype=np.float64) for q in quantities}
     for i in range(status.shape[0]):
         okm = status[i] == 1
@@ -100,7 +100,7 @@ def standard_figure(store, path, status: np.ndarray | None = None) -> Path:
     attrs = store.attrs
     status = store.status() if status is None else status
     paths = list(attrs.get("sweep_paths", []))
-    coords = {p: np.asarray(g[p][...]) for p in paths}
+    coords = {p: store.values(p) for p in paths}
     numeric = [p for p in paths if coords[p].dtype.kind in "iuf"]
     xpath = max(numeric, key=lambda p: len(np.unique(coords[p])), default=None)
     others = [p for p in paths if p != xpath]
@@ -232,6 +232,8 @@ def cmd_show(args, store=None) -> int:
     check_writable(fig, "--figure")
     st = store or open_store(args.store)
     damage = st.verify()
+    if damage:  # first, so it is said even if reading the table then fails
+        print(_damage_report(damage), file=sys.stderr)
     status = st.status()
     for d in damage:
         status[d.point, d.realisation] = PENDING  # not counted as finished
@@ -256,7 +258,6 @@ def cmd_show(args, store=None) -> int:
     if len(bad) > 5:
         print(f"failed: ... and {len(bad) - 5} more (the store's `reason` array)")
     if damage:
-        print(_damage_report(damage), file=sys.stderr)
         return EXIT_DAMAGED
     return EXIT_FAILED if len(bad) else 0
 

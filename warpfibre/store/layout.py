@@ -473,10 +473,17 @@ class ResultStore:
 
         (:meth:`verify` reports them; this only keeps readers from failing on one bad chunk.)
         """
-        a = self.array(name)
+        try:
+            a = self.array(name)
+        except Exception as e:  # noqa: BLE001 - unreadable array metadata
+            raise InputError(f"store {str(self.path)!r}: array {name!r} cannot be opened "
+                             f"({type(e).__name__}: {e})") from None
         try:
             return np.asarray(a[...])
-        except Exception:  # noqa: BLE001 - a corrupt chunk: read chunk by chunk, skipping bad ones
+        except Exception as e:  # noqa: BLE001 - a corrupt chunk: read chunk by chunk, skipping bad ones
+            if a.ndim < 2:
+                raise InputError(f"store {str(self.path)!r}: array {name!r} cannot be read "
+                                 f"({type(e).__name__}: {e})") from None
             out = np.full(a.shape, a.fill_value, dtype=a.dtype) if a.dtype.kind != "T" else \
                 np.full(a.shape, "", dtype=object)
             for i in range(a.shape[0]):
@@ -928,8 +935,7 @@ def check_writable(path, what: str, *, directory: bool = False) -> None:
             return  # check_target says what is wrong with it
         if not directory and p.is_dir():
             raise InputError(f"{where}: is a folder; give a file name")
-        target = p if p.is_dir() else p
-        if not os.access(target, os.W_OK) or (p.is_dir() and not os.access(p, os.X_OK)):
+        if not os.access(p, os.W_OK) or (p.is_dir() and not os.access(p, os.X_OK)):
             raise InputError(f"{where}: is not writable")
         return
     parent = p.absolute().parent
