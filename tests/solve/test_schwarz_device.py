@@ -17,7 +17,7 @@ import numpy as np
 import scipy.sparse as sp
 import pytest
 
-from warpfibre.errors import ConvergenceError, InputError
+from warpfibre.errors import InputError
 from warpfibre.model.network_model import build_model
 from warpfibre.solve.operator import StiffnessOperator
 from warpfibre.solve.pcg import solve_pcg
@@ -134,11 +134,7 @@ def test_pcg_hard_cases(refs, pre, name, factor_on):
     LAPACK (the CPU default) or from the blocked Warp kernels (the CUDA default, run here on the CPU)."""
     model, op, k, f, w_ref, pi_ref = refs(name)
     P = pre(name, factor_on=factor_on)
-    try:
-        w, info = solve_pcg(op, GAMMA, rtol=1e-13, precond=P)
-    except ConvergenceError as e:
-        assert e.history["residual_history"], "ConvergenceError without history"
-        pytest.xfail(f"{name}: PCG declined: {e}")
+    w, info = solve_pcg(op, GAMMA, rtol=1e-13, precond=P)  # a ConvergenceError here is a failure
     assert info["method"] == "pcg-schwarz_device"
     pi = potential(k, f, w)
     assert pi <= pi_ref + 1e-10 * abs(pi_ref), (name, pi, pi_ref, info["iterations"])
