@@ -3,21 +3,23 @@
 Referee (issue 3): the total potential Π(w) = ½wᵀKw − fᵀw of the assembled K
 (the wall work is inside f). Π(w) − Π(w*) = ½‖w − w*‖²_K, so the lower Π is
 the better answer. For every case PCG must reach Π within 1e-10·|Π| of the
-best direct answer (SuperLU + iterative refinement) or below it, and each
+referee (SuperLU refined with an extended-precision residual until the energy
+stops changing, :func:`reference`) or below it, and each
 energy part (mode × family) must agree with the direct one to 1e-6 of the
-total energy — or raise ConvergenceError carrying its history. Never NaN.
+total energy. PCG must converge on every listed case: a ConvergenceError on
+one of them is a test failure (issue 13, item 8), not an expected outcome.
+Where a raise *is* the expected outcome (block-Jacobi, AMG with too few steps,
+a mechanism) the test says so with ``pytest.raises``. Never NaN.
 """
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 from warpfibre.errors import ConvergenceError, InputError
 from warpfibre.model.network_model import build_model
-from warpfibre.solve.direct import assemble_load, assemble_stiffness
+from warpfibre.solve.direct import affine_energy, assemble_load, assemble_stiffness, factorize, solve_direct
 from warpfibre.solve.operator import StiffnessOperator
 from warpfibre.solve.pcg import solve_pcg
 
@@ -121,21 +123,21 @@ CASES = [
 
 # ----------------------------------------------------------------- referee
 def reference(model):
-    """Assembled K, f and the best direct answer (SuperLU + refinement, lowest Π kept)."""
+    """Assembled K, f and the referee: the direct solve refined with an extended-precision residual.
+
+    SuperLU (nested dissection) + CG refinement in np.longdouble until the energy stops changing
+    (solve_direct, issue 13 item 7): within ≤ 1e-10 of H of an independent referee (another ordering,
+    60 steps) on every case here, where SuperLU with float64 refinement is off by up to 1e-9
+    (incl_mu1e6_k1e13) and 2e-4 (a composite at l_b/l_c = 3e-5, tests/solve/test_direct_refinement.py).
+    """
     op = StiffnessOperator(model)
     ke = op.element_matrices()
     k = assemble_stiffness(model, ke)
     f = assemble_load(model, ke, GAMMA)
-    lu = spla.splu(sp.csc_matrix(k), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                   options={"SymmetricMode": True})
-    x = lu.solve(f)
-    best = x, potential(k, f, x)
-    for _ in range(4):
-        x = x + lu.solve(f - k @ x)
-        p = potential(k, f, x)
-        if p < best[1]:
-            best = x, p
-    return op, k, f, best[0], best[1]
+    fac = factorize(k, "superlu", coords=model.dof_coordinates())
+    x, info = solve_direct(k, f, factor=fac, affine_energy=affine_energy(model, ke, GAMMA))
+    assert info["refine_precision"] == "longdouble" and info["relative_residual"] < 1e-13, info
+    return op, k, f, x, potential(k, f, x)
 
 
 def potential(k, f, x):
@@ -156,11 +158,7 @@ SCHWARZ = {"preconditioner": "schwarz", "target_dofs": 300}  # 6-8 boxes: the tw
 @pytest.mark.parametrize("name", CASES)
 def test_pcg_reaches_direct_potential(refs, name):
     model, op, k, f, w_ref, pi_ref = refs(name)
-    try:
-        w, info = solve_pcg(op, GAMMA, rtol=1e-13, **SCHWARZ)
-    except ConvergenceError as e:  # allowed, but must carry the history
-        assert e.history["residual_history"], "ConvergenceError without history"
-        pytest.xfail(f"{name}: PCG declined: {e}")
+    w, info = solve_pcg(op, GAMMA, rtol=1e-13, **SCHWARZ)  # a ConvergenceError here is a failure
     assert np.all(np.isfinite(w))
     pi = potential(k, f, w)
     assert pi <= pi_ref + 1e-10 * abs(pi_ref), (name, pi, pi_ref, info["iterations"])
@@ -189,10 +187,22 @@ def test_default_rtol_energy_accuracy(refs, name):
 
 
 @pytest.mark.parametrize("name", ["voronoi_lb1e-3", "incl_mu1e6_k1e13"])
-def test_amg_converges_or_raises(refs, name):
+def test_amg_converges(refs, name):
+    """AMG-PCG converges on these two hard cases (a ConvergenceError is a failure) to the referee's Π."""
     model, op, k, f, w_ref, pi_ref = refs(name)
     w, info = solve_pcg(op, GAMMA, rtol=1e-10, preconditioner="amg", maxiter=5000)
+    assert info["status"] == "converged"
     assert potential(k, f, w) <= pi_ref + 1e-10 * abs(pi_ref)
+
+
+def test_amg_raises_when_it_cannot_converge(refs):
+    """Given too few steps, AMG-PCG raises ConvergenceError with its history; it never returns the iterate."""
+    model, op, *_ = refs("incl_mu1e6_k1e13")
+    with pytest.raises(ConvergenceError) as ei:
+        solve_pcg(op, GAMMA, rtol=1e-10, preconditioner="amg", maxiter=5)
+    h = ei.value.history
+    assert h["status"] == "maxiter" and h["residual_history"]
+    assert np.all(np.isfinite(h["residual_history"]))
 
 
 def test_block_jacobi_raises_with_history(refs):

@@ -3,8 +3,10 @@
 K is assembled from the element matrices produced by the Warp element kernel
 (the same definition the matrix-free path uses). The factorisation is
 CHOLMOD (scikit-sparse, optional extra ``warpfibre[cholmod]``) when installed,
-else SciPy's SuperLU. Optional iterative refinement polishes the answer at
-extreme stiffness contrasts, where even a float64 factorisation is not exact.
+else SciPy's SuperLU. Iterative refinement with an extended-precision
+(``np.longdouble``) residual polishes the answer at extreme stiffness
+contrasts, where neither a float64 factorisation nor a float64 residual is
+accurate enough (issue 13, item 7; docs/solver.md).
 """
 
 from __future__ import annotations
@@ -199,41 +201,144 @@ def factorize(
     return DirectFactor(k, "superlu-nd", time.perf_counter() - t0, solve)
 
 
+#: the extended precision of the refinement residual: 80-bit x87 ``long double`` on x86 (eps 1.1e-19)
+EXTENDED = np.longdouble
+HAVE_EXTENDED = bool(np.finfo(EXTENDED).eps < 1e-17)
+
+
+def affine_energy(model: NetworkModel, element_matrices: np.ndarray, gamma: float) -> float:
+    """H_aff = ½γ² Σ_s a_sᵀ k_s a_s: the energy of the affine field (the fluctuation's energy scale)."""
+    a = gamma * model.affine
+    return float(0.5 * np.einsum("si,sij,sj->", a, element_matrices, a))
+
+
+def _check_refine_options(refine, refine_above, energy_rtol, extended) -> None:
+    if isinstance(refine, bool) or not isinstance(refine, (int, np.integer)) or refine < 0:
+        raise InputError(f"refine={refine!r}: must be a non-negative integer (maximum refinement steps)")
+    for name, v in (("refine_above", refine_above), ("energy_rtol", energy_rtol)):
+        if not (isinstance(v, (int, float, np.floating)) and np.isfinite(v) and v >= 0):
+            raise InputError(f"{name}={v!r}: must be a finite number >= 0")
+    if extended not in (True, False, "auto"):
+        raise InputError(f"extended={extended!r}: must be True, False or 'auto'")
+
+
 def solve_direct(
-    k: sp.spmatrix, f: np.ndarray, factor: DirectFactor | None = None, refine: int = 2, refine_above: float = 1e-12
+    k: sp.spmatrix,
+    f: np.ndarray,
+    factor: DirectFactor | None = None,
+    refine: int = 20,
+    refine_above: float = 0.0,
+    energy_rtol: float = 1e-15,
+    extended: bool | str = "auto",
+    affine_energy: float | None = None,
 ) -> tuple[np.ndarray, dict]:
-    """Solve K x = f directly, with up to ``refine`` steps of iterative refinement.
+    """Solve K x = f with a float64 factor, then refine with an extended-precision residual.
 
-    Refinement steps are taken only while the relative residual exceeds
-    ``refine_above`` (at extreme stiffness contrasts a float64 factorisation
-    leaves residuals well above round-off; elsewhere refinement is skipped).
+    At extreme stiffness contrasts (bending lengths l_b/l_c ≲ 1e-4, inclusions
+    μ_i/μ ≳ 1e6) neither the float64 factor nor a float64 residual r = f − K x
+    is accurate enough: r's entries are differences of terms ~ μ‖x‖ that cancel
+    down to bending-scale forces, so float64 refinement stalls where its
+    residual stops being accurate (SuperLU on a Voronoi composite at
+    l_b/l_c = 3e-5, μ_i/μ = 1e6: H off by 4e-4 relative after two float64
+    steps), and plain refinement x += F⁻¹r may not even contract when the
+    factor's error cond(K)·eps is not small. Here the iterate x and r are kept
+    in ``np.longdouble`` (80-bit on x86, eps 1.1e-19) and the refinement is
+    conjugate gradients preconditioned by the float64 factor (a factor-exact
+    K makes it one step of classical refinement; an inexact one still
+    converges, monotonically in energy). It converges to the solution of the
+    float64-assembled K far below float64 round-off.
 
-    Returns x and an info dict (method, factor/solve seconds, relative residual).
+    Steps stop when the potential Π = ½xᵀKx − fᵀx (Π − Π* = ½‖x − x*‖²_K)
+    decreases by ≤ ``energy_rtol``·H in one step or no less than in the step
+    before while ≤ 1e-9·H (the noise floor of the extended residual, ~1e-10·H
+    at l_b/l_c = 3e-5, μ_i/μ = 1e6; each step minimises Π along its direction,
+    so Π never increases), H = ``affine_energy`` + Π
+    the total energy (``affine_energy``: the energy of the affine field, ½γ²
+    Σ aᵀk a; without it the scale is |Π| ≥ H, a looser test), when the
+    extended residual is ≤ ``refine_above``·‖f‖, or after ``refine`` steps. ``extended=False``
+    (and a platform whose long double is float64: ``HAVE_EXTENDED``) refines
+    with a float64 residual instead.
+
+    Returns x (float64) and an info dict: method, factor/solve seconds,
+    ``relative_residual`` (the final backward error ‖f − Kx‖/‖f‖, evaluated
+    in the refinement precision), ``residual_history`` (the first entry is the
+    unrefined factor solve), ``refine_steps``, ``refine_precision``
+    ("longdouble" or "float64"), ``potential`` (Π of the returned x) and
+    ``potential_change`` (the decrease of Π in the last step over |Π|).
     """
+    _check_refine_options(refine, refine_above, energy_rtol, extended)
+    if extended is True and not HAVE_EXTENDED:  # pragma: no cover - depends on the platform
+        raise InputError("extended=True: np.longdouble is float64 on this platform (no extended precision)")
     factor = factor or factorize(k)
     t0 = time.perf_counter()
-    x = factor.solve(f)
-    fnorm = float(np.linalg.norm(f)) or 1.0
-    r = f - k @ x
-    history = [float(np.linalg.norm(r)) / fnorm]
-    for _ in range(refine):
-        if history[-1] <= refine_above:
-            break
-        x_new = x + factor.solve(r)
-        r_new = f - k @ x_new
-        rel = float(np.linalg.norm(r_new)) / fnorm
-        if not rel < history[-1]:  # refinement stopped helping
-            break
-        x, r = x_new, r_new
-        history.append(rel)
+    use_ext = HAVE_EXTENDED and extended is not False
+    dt = EXTENDED if use_ext else np.float64
+    kx = sp.csr_matrix(k, dtype=dt)
+    fx = np.asarray(f, dtype=dt)
+    fnorm = float(np.linalg.norm(np.asarray(f, dtype=np.float64))) or 1.0
+
+    def msolve(v):
+        return factor.solve(np.asarray(v, dtype=np.float64)).astype(dt)
+
+    def norm(v) -> float:
+        return float(np.sqrt(np.sum(v * v)))
+
+    x = msolve(fx)
     if not np.all(np.isfinite(x)):
         raise NetworkCannotBearShear("mechanism", "direct solve produced non-finite values (singular K)")
+    r = fx - kx @ x
+    pot = -0.5 * (x @ (fx + r))  # Π(x) = ½xᵀKx − fᵀx = −½xᵀ(f + r), r = f − Kx
+    history = [norm(r) / fnorm]
+    dpot = float("inf")
+    steps = 0
+    z = msolve(r)
+    p = z.copy()
+    rz = r @ z
+    stop = "max-steps" if refine > 0 else "none"
+    while steps < refine and history[-1] > refine_above and rz > 0:
+        q = kx @ p
+        pq = p @ q
+        if not pq > 0:  # K not positive on p: nothing more to gain (a mechanism is caught elsewhere)
+            stop = "breakdown"
+            break
+        pr = p @ r
+        alpha = pr / pq  # exact minimisation of Π along p (= rᵀz/pᵀKp in exact CG)
+        x = x + alpha * p
+        r_new = fx - kx @ x  # the true residual, in extended precision (no recurrence drift)
+        steps += 1
+        history.append(norm(r_new) / fnorm)
+        if not np.isfinite(history[-1]):
+            stop = "diverged"
+            break
+        pot = -0.5 * (x @ (fx + r_new))
+        scale = abs(pot) if affine_energy is None else abs(affine_energy + pot)
+        # this step's decrease of Π, ½ (pᵀr)² / pᵀKp: exact as a product, where Π itself (≫ H at high
+        # contrast) is a difference of large terms
+        dpot_prev, dpot = dpot, float(0.5 * alpha * pr / (scale or 1.0))
+        # converged, or (already below 1e-9·H) Π's decrease stopped decreasing: the extended residual's noise floor
+        if dpot <= energy_rtol or (dpot >= dpot_prev and dpot <= 1e-9):
+            stop = "energy" if dpot <= energy_rtol else "energy-stagnated"
+            r = r_new
+            break
+        z_new = msolve(r_new)
+        rz_new = r_new @ z_new
+        beta = max((rz_new - r @ z_new) / rz, 0.0)  # flexible (Polak–Ribière): the factor is not exactly symmetric
+        p = z_new + beta * p
+        r, z, rz = r_new, z_new, rz_new
+    if steps < refine and stop == "max-steps":
+        stop = "residual" if history[-1] <= refine_above else "breakdown"
+    pot = -0.5 * (x @ (fx + r))
     info = {
         "method": f"direct-{factor.method}",
         "factor_seconds": factor.factor_seconds,
         "solve_seconds": time.perf_counter() - t0,
         "relative_residual": history[-1],
         "residual_history": history,
+        "refine_steps": steps,
+        "refine_precision": "longdouble" if use_ext else "float64",
+        "refine_stop": stop,
+        "potential": float(pot),
+        "potential_change": dpot,
         "iterations": 0,
     }
-    return x, info
+    return np.asarray(x, dtype=np.float64), info

@@ -16,7 +16,7 @@ from ..errors import InputError
 from ..geometry.network import Network
 from ..model.beam import BeamOptions
 from ..model.network_model import NetworkModel, build_model
-from .direct import assemble_load, assemble_stiffness, check_mechanism, factorize, solve_direct
+from .direct import affine_energy, assemble_load, assemble_stiffness, check_mechanism, factorize, solve_direct
 from .operator import StiffnessOperator, resolve_device
 from .results import EnergyBreakdown, ShearResult, affine_modulus, stress_modulus, wall_modulus
 
@@ -86,7 +86,8 @@ def solve_model(
         factor = solver_options.pop("factor", None) or factorize(
             k, solver_options.pop("method", "auto"), coords=coords, symbolic=symbolic
         )
-        w, info = solve_direct(k, f, factor=factor, refine=solver_options.pop("refine", 2))
+        refine_opts = {o: solver_options.pop(o) for o in ("refine", "extended", "energy_rtol") if o in solver_options}
+        w, info = solve_direct(k, f, factor=factor, affine_energy=affine_energy(model, ke, gamma), **refine_opts)
         if solver_options:
             raise InputError(f"unknown direct solver options: {sorted(solver_options)}")
     else:
