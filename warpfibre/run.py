@@ -273,6 +273,7 @@ def _point(scene: Scene, point: int, cache: _RealisationCache):
         solver_iterations=int(res.solver.get("iterations", 0) or 0),
         solver_residual=float(res.solver.get("relative_residual", np.nan)),
         solver_seconds=float(res.solver.get("seconds", np.nan)),
+        result_status=res.status,  # "ok" or the failed post-solve checks (warpfibre.solve.checks)
     )
     if res.G_wall is not None:
         scalars["G_wall"] = res.G_wall
@@ -367,6 +368,8 @@ def solve_realisation(scene: Scene, store: ResultStore | str | Path, realisation
             for name, o in outs.items():
                 if o is not None and not isinstance(o, dict):
                     raise InputError(f"hook {name!r} returned {type(o).__name__}; return None or a dict of arrays")
+        if "result_status" not in store.group:  # a store laid out before the field existed
+            scalars.pop("result_status", None)
         store.write_point(realisation, i, scalars, fields, geometry, hooks=outs)
         ok += 1
     return {"realisation": int(realisation), "ok": ok, "failed": failed, "seconds": time.perf_counter() - t0,

@@ -66,13 +66,17 @@ def test_composite_refined_direct_meets_1e8(comp):
 
 
 def test_shear_direct_default_is_the_refined_solve(comp):
-    """shear(solver="direct") refines in extended precision by default: H to 1e-8 at this contrast."""
+    """shear(solver="direct") refines in extended precision by default: H to 1e-8 of the assembled problem at
+    this contrast — which is beyond the trusted range of float64 itself (G_affine/G = 3e11), and says so."""
+    from warpfibre.solve.checks import ResultCheckWarning
     from warpfibre.solve.shear import solve_model
 
     model, op, ke, k, f, err = comp
-    res = solve_model(model, GAMMA, solver="direct", method="superlu", outputs=())
+    with pytest.warns(ResultCheckWarning, match="beyond the trusted range"):
+        res = solve_model(model, GAMMA, solver="direct", method="superlu", outputs=())
     assert res.solver["refine_precision"] == "longdouble"
     assert abs(err(res.fluctuation)) <= 1e-8
+    assert "beyond-trusted-range" in res.status
 
 
 @pytest.mark.parametrize("name", CASES)

@@ -79,7 +79,10 @@ class ShearResult:
     (Lees–Edwards: up to a rigid translation); G = 2H/(γ² W H); G_affine from
     the geometry; G_wall from the top-wall reaction (``walls`` only, else
     None); G_stress from the virial Σ F_x Δy / (γ A) (any boundary);
-    solver: iterations, residuals, timings, method; model: the model solved.
+    solver: iterations, residuals, timings, method; model: the model solved;
+    status: ``"ok"`` or the causes of failed post-solve checks joined by
+    ``+`` (``backward-error``, ``moduli-disagree``, ``energy-inconsistent``;
+    :mod:`warpfibre.solve.checks`, which also warns), checks: their values.
     """
 
     gamma: float
@@ -94,6 +97,8 @@ class ShearResult:
     solver: dict
     model: NetworkModel = field(repr=False)
     fluctuation: np.ndarray | None = field(default=None, repr=False)
+    status: str = "ok"
+    checks: dict = field(default_factory=dict, repr=False)
 
     @property
     def network(self):
@@ -125,6 +130,7 @@ class ShearResult:
             "G_affine": self.G_affine,
             "G_wall": self.G_wall,
             "G_stress": self.G_stress,
+            "status": self.status,
             **{f"solver_{k}": v for k, v in self.solver.items() if np.isscalar(v)},
         }
 

@@ -17,6 +17,7 @@ from ..geometry.network import Network
 from ..model.beam import BeamOptions
 from ..model.network_model import NetworkModel, build_model
 from .direct import affine_energy, assemble_load, assemble_stiffness, check_mechanism, factorize, solve_direct
+from .checks import check_result, warn_if_flagged
 from .operator import StiffnessOperator, resolve_device
 from .results import EnergyBreakdown, ShearResult, affine_modulus, stress_modulus, wall_modulus
 
@@ -123,7 +124,8 @@ def response(
     info: dict,
     outputs: Iterable[str] = OUTPUTS,
 ) -> ShearResult:
-    """Energies, forces, moduli and fields of the fluctuation ``w`` (free DOFs)."""
+    """Energies, forces, moduli and fields of the fluctuation ``w`` (free DOFs), and the post-solve checks
+    (:func:`~warpfibre.solve.checks.check_result`: ``status``, with a warning naming any failed one)."""
     outputs = tuple(outputs)
     # the response is always evaluated in float64 (cheap, one pass)
     op64 = op if op.precision == "float64" else StiffnessOperator(model, device=op.device)
@@ -133,6 +135,11 @@ def response(
     area = net.area
     G = 2.0 * energy.total / (gamma**2 * area)
     displacement = None
+    G_affine = affine_modulus(model)
+    G_wall = wall_modulus(model, local_forces, gamma)
+    G_stress = stress_modulus(model, local_forces, gamma)
+    status, checks = check_result(G, G_wall, G_stress, G_affine, seg_energy, info, model.family)
+    warn_if_flagged(status, checks, G, G_wall, G_stress)
     if "displacement" in outputs:
         nd = model.dofs.node_dofs
         displacement = gamma * model.node_affine()
@@ -145,12 +152,14 @@ def response(
         segment_forces=local_forces[:, [3, 1, 2, 5]] if "segment_forces" in outputs else None,
         displacement=displacement,
         G=G,
-        G_affine=affine_modulus(model),
-        G_wall=wall_modulus(model, local_forces, gamma),
-        G_stress=stress_modulus(model, local_forces, gamma),
+        G_affine=G_affine,
+        G_wall=G_wall,
+        G_stress=G_stress,
         solver=info,
         model=model,
         fluctuation=np.asarray(w),
+        status=status,
+        checks=checks,
     )
 
 

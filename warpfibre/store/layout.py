@@ -87,6 +87,7 @@ def variables(scene) -> list[Var]:
     v = [
         Var("status", "int8", fill=PENDING, long_name="0 pending, 1 ok, 2 failed"),
         Var("reason", "str", fill="", long_name="failure reason (empty if ok)"),
+        Var("result_status", "str", fill="", long_name="post-solve checks: ok, or the failed causes joined by +"),
         Var("H", long_name="total energy H (with inclusion if any)", units="force x length"),
         Var("G", long_name="shear modulus 2H/(gamma^2 A)", units="force / length"),
         Var("G_affine", long_name="affine modulus of the solved network", units="force / length"),
