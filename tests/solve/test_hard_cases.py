@@ -247,7 +247,9 @@ def hinged_sway_frame():
 
 @pytest.mark.parametrize("preconditioner", ["schwarz", "schwarz_device"])
 def test_floppy_network_detected_not_iterated(preconditioner):
-    """A hinged network with a mechanism: the preconditioner's factorisation says so."""
+    """A hinged network with a mechanism raises: NetworkCannotBearShear from a preconditioner factorisation,
+    or (what both kinds do today on this frame) ConvergenceError from PCG's breakdown test, p·Kp = 0 — never
+    an answer."""
     from warpfibre.errors import NetworkCannotBearShear
 
     op = StiffnessOperator(hinged_sway_frame())
