@@ -13,7 +13,7 @@ from collections.abc import Iterable
 import numpy as np
 
 from ..errors import InputError
-from ..geometry.network import Network
+from ..geometry.network import SIDE, Network
 from ..model.beam import BeamOptions
 from ..model.network_model import NetworkModel, build_model
 from .direct import affine_energy, assemble_load, assemble_stiffness, check_mechanism, factorize, solve_direct
@@ -138,7 +138,10 @@ def response(
     G_affine = affine_modulus(model)
     G_wall = wall_modulus(model, local_forces, gamma)
     G_stress = stress_modulus(model, local_forces, gamma)
-    status, checks = check_result(G, G_wall, G_stress, G_affine, seg_energy, info, model.family)
+    # with clamped sides the side walls take part of the load: the top reaction alone is not 2H/(γW)
+    sides_clamped = bool(np.any(net.wall == SIDE))
+    status, checks = check_result(G, None if sides_clamped else G_wall, G_stress, G_affine, seg_energy, info,
+                                  model.family)
     warn_if_flagged(status, checks, G, G_wall, G_stress)
     if "displacement" in outputs:
         nd = model.dofs.node_dofs
