@@ -73,7 +73,7 @@ def _new_cache(which: str):
     if which == "symbolic":
         from .solve.factor import FactorCache
 
-        return FactorCache()
+        return FactorCache(policy="always")  # one plan per pattern; the policy is set per solve (_solve)
     from .solve.preconditioners.update import PreconditionerCache
 
     return PreconditionerCache()
@@ -176,7 +176,9 @@ def _model_kwargs(cfg: dict) -> dict:
 def _solve(net, mu: float, kappa: float, cfg: dict, outputs: tuple[str, ...], symbolic=None, precond=None):
     """Build the model and solve it with the scene's solver settings.
 
-    symbolic: a SymbolicCache the direct solver shares across one realisation's points;
+    symbolic: the FactorCache the direct solver shares across one realisation's points (plans are
+    reused; a stale numeric factor only with ``solver.options.factor_reuse = "measured"``, since then a
+    point's answer depends, within the solver tolerance, on the points solved before it);
     precond: a PreconditionerCache the PCG path shares the same way.
     """
     from .model.network_model import build_model
@@ -190,7 +192,12 @@ def _solve(net, mu: float, kappa: float, cfg: dict, outputs: tuple[str, ...], sy
     opts = dict(s.get("options") or {})
     if method == "pcg" and s.get("rtol") is not None:
         opts["rtol"] = s["rtol"]
+    reuse = opts.pop("factor_reuse", "always")
+    if reuse not in ("always", "measured"):
+        raise InputError(f"solver.options.factor_reuse = {reuse!r}: must be 'always' (a fresh factor per point: "
+                         "each answer depends on its point alone) or 'measured' (reuse a stale factor while cheaper)")
     if method == "direct" and symbolic is not None:
+        symbolic.policy = reuse
         opts["factor_cache"] = symbolic
     if method == "pcg" and precond is not None and "precond" not in opts:
         opts["precond_cache"] = precond
