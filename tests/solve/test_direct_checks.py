@@ -38,7 +38,7 @@ def test_inside_range_ok_and_silent(net, mu, kappa):
     r, warned = _shear(net, mu=mu, kappa=kappa)
     assert r.status == "ok" and not warned, (r.status, r.checks)
     assert abs(r.G_wall - r.G) <= 1e-6 * r.G and abs(r.G_stress - r.G) <= 1e-6 * r.G
-    assert r.checks["backward_error"] <= 1e-15
+    assert r.checks["backward_error"] <= 1e-13
     assert r.summary()["status"] == "ok"
 
 

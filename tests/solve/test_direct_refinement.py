@@ -1,4 +1,9 @@
-"""The direct solve as referee (issue 13, item 7): refined with an extended-precision residual.
+"""The refined solve of the float64-assembled K: an extended-precision residual makes it exact *for that K*.
+
+At extreme contrasts the assembled K is itself another problem than the element matrices define (its
+entries lose the soft fibres' stiffness to rounding at the inclusion): the exact referee is
+:mod:`warpfibre.solve.referee`, and the production direct solve is the Warp-operator engine
+(tests/solve/test_factor.py). What is tested here is the refinement against the assembled problem.
 
 The error of an answer w is measured against an independent referee w_r (SuperLU in another ordering,
 60 refinement steps) as (Π(w) − Π(w_r))/H = (½eᵀKe + (Kw_r − f)ᵀe)/H, e = w − w_r, evaluated in
@@ -63,20 +68,6 @@ def test_composite_refined_direct_meets_1e8(comp):
     # what it replaces: SuperLU alone and with float64 refinement are far off at this contrast
     assert err(fac.solve(f)) > 1e-5
     assert err(solve_direct(k, f, factor=fac, extended=False, refine=2)[0]) > 1e-6
-
-
-def test_shear_direct_default_is_the_refined_solve(comp):
-    """shear(solver="direct") refines in extended precision by default: H to 1e-8 of the assembled problem at
-    this contrast — which is beyond the trusted range of float64 itself (G_affine/G = 3e11), and says so."""
-    from warpfibre.solve.checks import ResultCheckWarning
-    from warpfibre.solve.shear import solve_model
-
-    model, op, ke, k, f, err = comp
-    with pytest.warns(ResultCheckWarning, match="beyond the trusted range"):
-        res = solve_model(model, GAMMA, solver="direct", method="superlu", outputs=())
-    assert res.solver["refine_precision"] == "longdouble"
-    assert abs(err(res.fluctuation)) <= 1e-8
-    assert "beyond-trusted-range" in res.status
 
 
 @pytest.mark.parametrize("name", CASES)

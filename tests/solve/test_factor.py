@@ -235,3 +235,42 @@ def test_cudss_factor_on_the_gpu(kind):
     w2, info2 = solve_factored(StiffnessOperator(model2, device="cuda:0"), GAMMA, method="cudss", cache=cache)
     assert cache.counts["analyses"] == 1 and cache.counts["factorisations"] == 2
     assert abs(energy_error(referee(model2), w2)) <= 1e-8
+
+
+# ------------------------------------------------------------ the exact referee
+@pytest.fixture(scope="module")
+def issue_case():
+    """The reliability issue's case: Voronoi composite at l_b/l_c = 3e-5, μ_i/μ = 1e6, κ_i/κ = 1e13
+    (G_affine/G ≈ 3e11), with its exact (256-bit) solution."""
+    from warpfibre.solve.referee import exact_solution
+
+    net = _voronoi()
+    kappa = (3e-5 * _lc(net)) ** 2
+    model = build_model(net.with_inclusion(length=0.6, angle=0.6, mu=1e6, kappa=1e13 * kappa), 1.0, kappa)
+    return model, exact_solution(model, GAMMA)
+
+
+def test_direct_engine_meets_1e8_of_the_exact_solution(issue_case):
+    """The Warp-operator solve is within 1e-8 of the exact H; a solve of the float64-assembled K is not
+    (its entries lose the fibres' bending stiffness at the inclusion to rounding): it is not a referee."""
+    import warnings
+
+    from warpfibre.solve.checks import ResultCheckWarning
+    from warpfibre.solve.direct import solve_direct
+    from warpfibre.solve.shear import solve_model
+
+    model, exact = issue_case
+    op = StiffnessOperator(model)
+    w, info = solve_factored(op, GAMMA, method="superlu")
+    assert abs(exact.energy_error(w)) <= 1e-8, exact.energy_error(w)
+    h_warp = float(op.response(op.asarray(w), GAMMA)[1].sum())
+    assert abs(h_warp - exact.H) <= 1e-8 * exact.H
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ResultCheckWarning)  # beyond the trusted range of the force moduli
+        res = solve_model(model, GAMMA, solver="direct", method="superlu", outputs=())
+    assert res.solver["method"] == "direct-superlu-nd"
+    assert abs(res.energy.total - exact.H) <= 1e-8 * exact.H
+    ke = op.element_matrices()
+    k, f = assemble_stiffness(model, ke), assemble_load(model, ke, GAMMA)
+    w_assembled, _ = solve_direct(k, f, factor=factorize(k, "superlu", coords=model.dof_coordinates()))
+    assert exact.energy_error(w_assembled) > 1e-5  # 3e-4 measured: the assembled problem is another problem

@@ -10,6 +10,8 @@ Causes (the result's ``status`` is ``"ok"`` or the causes joined by ``+``):
 
 * ``backward-error`` (direct solves): ‖f − Kw‖/‖f‖ > :data:`BACKWARD_ERROR_MAX`. PCG has its own
   convergence test, which raises :class:`~warpfibre.errors.ConvergenceError` instead.
+* ``residual-floor`` (direct solves): CG's energy estimate met rtol, but the float64 true residual
+  cannot confirm it (its own rounding exceeds rtol in energy): the answer is the best float64 gives.
 * ``force-moduli-inexact``: G_wall or G_stress differs from G by more than :data:`MODULI_RTOL`, but no more
   than the digit loss above explains (:data:`FORCE_DIGIT_LOSS`·ρ): G is fine, G_wall/G_stress are not.
 * ``moduli-disagree``: G_wall or G_stress differs from G by more than that: the fluctuation is not in
@@ -32,7 +34,8 @@ BACKWARD_ERROR_MAX = 1e-12
 MODULI_RTOL = 1e-6
 FORCE_DIGIT_LOSS = 1e-12  # 10x the largest measured |G_wall − G|/G over ρ (docs/solver.md)
 RHO_MAX = 1e11
-CAUSES = ("backward-error", "force-moduli-inexact", "moduli-disagree", "beyond-trusted-range", "energy-inconsistent")
+CAUSES = ("backward-error", "residual-floor", "force-moduli-inexact", "moduli-disagree", "beyond-trusted-range",
+          "energy-inconsistent")
 
 
 class ResultCheckWarning(UserWarning):
@@ -63,6 +66,9 @@ def check_result(G: float, G_wall: float | None, G_stress: float, G_affine: floa
         checks["backward_error"] = float(be)
         if not float(be) <= BACKWARD_ERROR_MAX:
             causes.append("backward-error")
+    if info.get("status") == "drift":
+        checks["residual_drift"] = float(info.get("drift", np.nan))
+        causes.append("residual-floor")
     d = max((v for v in (checks["wall_vs_energy"], checks["stress_vs_energy"]) if v is not None), default=0.0)
     if not d <= max(MODULI_RTOL, FORCE_DIGIT_LOSS * rho):
         causes.append("moduli-disagree")
@@ -102,6 +108,9 @@ def warn_if_flagged(status: str, checks: dict, G: float, G_wall: float | None, G
                      f"off by more than 1e-6 in float64 (docs/solver.md)")
     if "backward-error" in status:
         parts.append(f"backward error {checks['backward_error']:.2e} > {BACKWARD_ERROR_MAX:g}")
+    if "residual-floor" in status:
+        parts.append(f"the float64 residual cannot certify the energy to rtol (its rounding is "
+                     f"{checks.get('residual_drift', float('nan')):.2e} of the energy): the best float64 answer")
     if "energy-inconsistent" in status:
         parts.append("energy parts non-finite, negative or not summing to the total "
                      f"(family sum vs total {checks.get('family_sum_vs_total')})")

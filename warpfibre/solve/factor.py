@@ -377,13 +377,22 @@ def solve_factored(op, gamma: float, method: str = "auto", cache: FactorCache | 
     maxiter: CG steps (default 200: a factor of a neighbouring point needs tens).
     Returns (w, info); ``info["factor"]`` has the backend, its choice and the seconds of each phase.
     """
-    from .pcg import solve_pcg
+    from ..errors import ConvergenceError
+    from .pcg import PCG, solve_pcg
 
     if op.precision != "float64":
         raise InputError(f"precision={op.precision!r}: the direct solve runs its CG in float64")
     P = factor_preconditioner(op, method, cache, precision=precision)
-    w, info = solve_pcg(op, gamma, rtol=rtol, precond=P, x0=x0, delay=2, check_every=1,
-                        maxiter=maxiter or 200, restarts=1)
+    try:
+        w, info = PCG(op, P, maxiter=maxiter or 200, check_every=1).solve(
+            gamma, rtol=rtol, x0=x0, delay=2, restarts=1, accept_drift=True)
+    except ConvergenceError as e:
+        if e.history.get("status") == "maxiter" or "broke down" not in str(e):
+            raise
+        # the factor of the float64-assembled K is not positive definite where assembly rounding exceeds the
+        # softest stiffness (docs/direct.md): fall back to the matrix-free Schwarz PCG, and say so
+        w, info = solve_pcg(op, gamma, rtol=rtol, x0=x0)
+        info["fallback"] = f"factor preconditioner broke down ({str(e)[:160]}); solved by PCG-{info['method']}"
     if cache is not None:
         cache.record(info["iterations"], info["solve_seconds"])
     info["method"] = f"direct-{P.info['backend']}"

@@ -140,8 +140,13 @@ class PCG:
 
     def solve(self, gamma: float, rtol: float = 1e-8, x0=None, delay: int = 10, restarts: int = 3,
               stagnation: int | None = None, rhs: np.ndarray | None = None,
-              eref: float | None = None, verify: bool = True) -> tuple[np.ndarray, dict]:
-        """Solve K w = f(γ) (or K w = rhs with the energy reference ``eref`` given)."""
+              eref: float | None = None, verify: bool = True,
+              accept_drift: bool = False) -> tuple[np.ndarray, dict]:
+        """Solve K w = f(γ) (or K w = rhs with the energy reference ``eref`` given).
+
+        accept_drift: return (with ``info["status"] = "drift"``) instead of raising when the energy estimate met
+        rtol but the float64 true residual cannot confirm it (its own rounding exceeds rtol in energy).
+        """
         op, ws = self.op, self.ws
         t0 = time.perf_counter()
         for a in (ws.rz, ws.pap, ws.rr, ws.it, ws.flag):
@@ -266,6 +271,9 @@ class PCG:
             "solve_seconds": time.perf_counter() - t0,
             "status": status,
         }
+        if status == "drift" and accept_drift and np.all(np.isfinite(x)) and est <= rtol:
+            info["drift"] = float(drift)
+            return x, info
         if status != "converged" or not np.all(np.isfinite(x)):
             hist = history()
             hist.update(info)
