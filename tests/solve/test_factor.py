@@ -274,3 +274,19 @@ def test_direct_engine_meets_1e8_of_the_exact_solution(issue_case):
     k, f = assemble_stiffness(model, ke), assemble_load(model, ke, GAMMA)
     w_assembled, _ = solve_direct(k, f, factor=factorize(k, "superlu", coords=model.dof_coordinates()))
     assert exact.energy_error(w_assembled) > 1e-5  # 3e-4 measured: the assembled problem is another problem
+
+
+@pytest.mark.parametrize("name", ["voronoi_lb1e-3", "voronoi_lb1e-5", "incl_mu1e3_k1e11", "incl_mu1e6_k1e13",
+                                  "short_segment", "mikado_hinged", "mikado_welded_incl", "lees_edwards"])
+def test_hard_cases_direct_engine_within_1e8_of_the_exact_solution(name):
+    """Every hard case (tests/solve/test_hard_cases.py): the direct engine's H within 1e-8 of the exact H."""
+    from test_hard_cases import case
+
+    from warpfibre.solve.referee import exact_solution
+
+    model = case(name)
+    exact = exact_solution(model, GAMMA)
+    op = StiffnessOperator(model)
+    w, info = solve_factored(op, GAMMA, method="superlu")
+    h = float(op.response(op.asarray(w), GAMMA)[1].sum())
+    assert abs(exact.energy_error(w)) <= 1e-8 and abs(h - exact.H) <= 1e-8 * exact.H, (name, exact.energy_error(w))
