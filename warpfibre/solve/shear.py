@@ -72,15 +72,11 @@ def _check_network(network) -> Network:
 
 
 def choose_solver(model: NetworkModel, device: str, precision: str = "float64") -> str:
-    """``auto``: the fastest *measured* option for one solve (BENCHMARKS.md), which is the direct solve on
-    every device measured so far, and PCG whenever float32 is asked for (the direct solver is float64 only).
-
-    On the CPU a sparse Cholesky/LU wins at every size (1e3-1e6 DOF; Warp's CPU backend runs a kernel on
-    one thread). On one H100 (time vs size 1e4-3e5 DOF, BENCHMARKS.md) the device-Schwarz PCG *solve*
-    beats the direct solve at every size (0.30-0.44 s against 4.2 s at 300k DOF) but its setup does not
-    (12.3 s at 300k with the factorisations on the device; a μ_i sweep update 3.6 s): a fresh direct solve
-    is faster for an isolated point and about as fast in a μ_i/κ_i sweep. Ask for ``solver="pcg"`` (the runner then reuses and updates the preconditioner and
-    warm-starts each point) where a sweep or a repeated load case amortises the setup.
+    """``auto``: the direct solve (the Warp CG preconditioned by a sparse factor, docs/direct.md) on every
+    device — cuDSS on CUDA when installed, else the best installed host factor — and PCG whenever float32
+    is asked for (the direct solve is float64). PCG with the two-level Schwarz preconditioner remains the
+    choice for systems whose factor does not fit in memory; ask for it with ``solver="pcg"``. Timings:
+    BENCHMARKS.md.
     """
     if precision != "float64":
         return "pcg"
