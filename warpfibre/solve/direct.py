@@ -177,7 +177,7 @@ def check_mechanism(k: sp.spmatrix, threshold: float = 1e-14, coords: np.ndarray
 def factorize(
     k: sp.spmatrix, method: str = "auto", coords: np.ndarray | None = None, symbolic: SymbolicCache | None = None
 ) -> DirectFactor:
-    """Factorise K with ``cholmod`` / ``pardiso`` (if installed), ``superlu`` or ``auto`` (the first installed).
+    """Factorise K with ``cholmod`` / ``pardiso`` (if installed), ``superlu`` or ``auto`` (CHOLMOD if installed, else SuperLU).
 
     coords: (n_dof, 2) DOF positions; SuperLU then uses a geometric nested
     dissection ordering (~20x faster than its own orderings at 3e5 DOF).
@@ -189,7 +189,7 @@ def factorize(
     """
     t0 = time.perf_counter()
     if method == "auto":
-        method = "cholmod" if HAVE_CHOLMOD else "pardiso" if HAVE_PARDISO else "superlu"
+        method = "cholmod" if HAVE_CHOLMOD else "superlu"  # PARDISO on request only (thread-dependent digits)
     if method == "pardiso":
         if not HAVE_PARDISO:
             raise ImportError("PARDISO requested but pypardiso is not installed (pip install 'warpfibre[pardiso]')")

@@ -20,8 +20,11 @@ Backends (``method``):
 ``pardiso``   MKL PARDISO (pypardiso, ``warpfibre[pardiso]``: pip wheels only) on the host.
 ``superlu``   SciPy SuperLU on the host (always available), in a geometric
               nested-dissection order.
-``auto``      cuDSS on a CUDA device when installed, else the first installed of
-              CHOLMOD, PARDISO, SuperLU; the choice and its reason go into the solve's info.
+``auto``      cuDSS on a CUDA device when installed, else CHOLMOD when installed, else
+              SuperLU; the choice and its reason go into the solve's info. PARDISO is
+              used only when asked for: its multithreaded factor changes in the last
+              digits with MKL's thread count and from run to run, so serial, dask and
+              resumed runs would no longer agree bit for bit.
 """
 
 from __future__ import annotations
@@ -69,13 +72,13 @@ def choose_method(method: str, device: str) -> tuple[str, str]:
         raise ImportError("method='pardiso': pypardiso is not installed (pip install 'warpfibre[pardiso]')")
     if method != "auto":
         return method, "requested"
-    host = "cholmod" if HAVE_CHOLMOD else "pardiso" if HAVE_PARDISO else "superlu"
+    host = "cholmod" if HAVE_CHOLMOD else "superlu"  # PARDISO only on request: see the module doc
     if on_cuda:
         if have_cudss():
             return "cudss", "CUDA device: cuDSS factors K on the GPU"
         return host, f"CUDA device but cuDSS is not installed ({CUDSS_INSTALL}): host {host}"
     if host == "superlu":
-        return host, "CPU: SuperLU (install warpfibre[pardiso] or warpfibre[cholmod] for a faster factor)"
+        return host, "CPU: SuperLU (install warpfibre[cholmod], or ask for method='pardiso', for a faster factor)"
     return host, f"CPU: {host} installed"
 
 
