@@ -38,7 +38,8 @@ def test_inside_range_ok_and_silent(net, mu, kappa):
     r, warned = _shear(net, mu=mu, kappa=kappa)
     assert r.status == "ok" and not warned, (r.status, r.checks)
     assert abs(r.G_wall - r.G) <= 1e-6 * r.G and abs(r.G_stress - r.G) <= 1e-6 * r.G
-    assert r.checks["backward_error"] <= 1e-13
+    assert "backward_error" not in r.checks  # the engine is certified by its energy estimate (≤ rtol)
+    assert r.solver["energy_error_estimate"] <= 1e-8
     assert r.summary()["status"] == "ok"
 
 
@@ -76,8 +77,10 @@ def test_not_in_equilibrium_is_moduli_disagree(net):
 
 
 def test_backward_error_flagged(net):
+    """A factor-only direct solve (no CG energy estimate) with a large backward error is flagged."""
     r, _ = _shear(net, mu=1.0, kappa=1e-6)
-    info = dict(r.solver, relative_residual=1e-9)
+    info = {k: v for k, v in r.solver.items() if k != "energy_error_estimate"}
+    info.update(method="direct-superlu", relative_residual=1e-9)
     with pytest.warns(ResultCheckWarning, match="backward error"):
         bad = response(r.model, StiffnessOperator(r.model), r.fluctuation, r.gamma, info, outputs=())
     assert bad.status == "backward-error"

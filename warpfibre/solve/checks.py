@@ -8,8 +8,10 @@ axial forces N = μ ε whose strains are differences of displacements: they lose
 
 Causes (the result's ``status`` is ``"ok"`` or the causes joined by ``+``):
 
-* ``backward-error`` (direct solves): ‖f − Kw‖/‖f‖ > :data:`BACKWARD_ERROR_MAX`. PCG has its own
-  convergence test, which raises :class:`~warpfibre.errors.ConvergenceError` instead.
+* ``backward-error`` (a factor-only solve, ``solve_direct``): ‖f − Kw‖/‖f‖ > :data:`BACKWARD_ERROR_MAX`.
+  CG solves (PCG and the direct engine) are certified by their energy-error estimate and raise
+  :class:`~warpfibre.errors.ConvergenceError` (or flag ``residual-floor``) instead: at rtol 1e-8 in the
+  energy their relative residual is 1e-12 … 1e-9, which says nothing wrong.
 * ``residual-floor`` (direct solves): CG's energy estimate met rtol, but the float64 true residual
   cannot confirm it (its own rounding exceeds rtol in energy): the answer is the best float64 gives.
 * ``force-moduli-inexact``: G_wall or G_stress differs from G by more than :data:`MODULI_RTOL`, but no more
@@ -62,7 +64,8 @@ def check_result(G: float, G_wall: float | None, G_stress: float, G_affine: floa
     }
     causes = []
     be = info.get("relative_residual")
-    if str(info.get("method", "")).startswith("direct") and be is not None:
+    # a solve certified by CG's energy-error estimate (the direct engine, PCG) is judged by that, not by ‖r‖
+    if str(info.get("method", "")).startswith("direct") and be is not None and "energy_error_estimate" not in info:
         checks["backward_error"] = float(be)
         if not float(be) <= BACKWARD_ERROR_MAX:
             causes.append("backward-error")
