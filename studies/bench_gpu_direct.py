@@ -3,7 +3,7 @@
     python studies/bench_gpu_direct.py --device cuda:0 --out DIR              # paper-scale Voronoi + Mikado
     python studies/bench_gpu_direct.py --device cpu --small --out DIR         # quick CPU check of the script
 
-Cases: ``build_case`` of studies/bench_gpu_schwarz.py (Voronoi 5·10⁴ seeds, μ_i/μ = 1e3, κ_i/κ = 1e11;
+Cases: ``build_composite`` of studies/bench_gpu_schwarz.py (Voronoi 5·10⁴ seeds, μ_i/μ = 1e3, κ_i/κ = 1e11;
 Mikado W = 8.3 L, κ_i/κ = 1e13; inclusion at π/4). For each case and each variant of the factor
 (cuDSS float64, cuDSS float32, host CHOLMOD/SuperLU; the CG on the bench device in every case) the phases of a *fresh* solve are timed
 separately — pattern (CSR pattern + gather map, built on the device), assembly (element matrices
@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from _bench import cpu_model, fmt
+from bench_gpu_schwarz import build_composite
 
 GAMMA = 1e-5
 
@@ -114,7 +115,7 @@ def run_case(name, args, results, write):
     from warpfibre.solve.direct import assemble_load, assemble_stiffness
     from warpfibre.solve.operator import StiffnessOperator
 
-    comp, mu, kappa, cinfo = build_case(name, args.small)
+    comp, mu, kappa, cinfo = build_composite(name, args.small)
     model = build_model(comp, mu, kappa)
     cinfo.update(n_dof=model.n_dof, n_segments=model.n_segments)
     log(f"[{name}] {cinfo}")
@@ -174,30 +175,6 @@ def run_case(name, args, results, write):
                                     "traceback": traceback.format_exc()[-2000:]})
             log(f"[{name}] {label} failed: {traceback.format_exc()[-2000:]}")
             write()
-
-
-def build_case(name: str, small: bool, seed: int = 1):
-    """(composite, μ, κ, info) of the paper-scale case ``name`` (as studies/bench_gpu_schwarz.py) or its small one."""
-    from warpfibre.geometry import mikado, n_fibres_for, network_stats, voronoi
-
-    t = time.perf_counter()
-    if name == "voronoi":
-        base = voronoi(n_seeds=2_000 if small else 50_000, width=1.0, seed=seed)
-        lc = network_stats(base).l_c
-        lbr, k_ratio, li = 1e-3, 1e11, min(170.0 * lc, 0.45 * base.width)
-    elif name == "mikado":
-        wl = 2.2 if small else 8.3
-        base = mikado(n_fibres_for(43.5, wl), length=1.0, width=wl, seed=seed)
-        lc = network_stats(base).l_c
-        lbr, k_ratio, li = 1e-4, 1e13, min(180.0 * lc, 0.45 * base.width)
-    else:
-        raise SystemExit(f"--cases: unknown case {name!r} (voronoi, mikado)")
-    mu, mu_i = 1.0, 1e3
-    kappa = mu * (lbr * lc) ** 2
-    comp = base.with_inclusion(length=li, angle=np.pi / 4, mu=mu_i, kappa=k_ratio * kappa)
-    info = dict(case=name, l_c=lc, W_over_lc=base.width / lc, L_i_over_lc=li / lc, kappa_i_over_kappa=k_ratio,
-                mu_i_over_mu=mu_i, lb_over_lc=lbr, build_seconds=time.perf_counter() - t)
-    return comp, mu, kappa, info
 
 
 def scaled_inclusion(comp, factor: float):

@@ -74,11 +74,10 @@ def log(*a):
     print(*a, flush=True)
 
 
-def build_case(name: str, small: bool, seed: int = 1, size: float | None = None):
-    """(model, info) of the paper-scale case ``name`` (Voronoi 5·10⁴ seeds / Mikado W = 8.3 L), or of its small
-    version (2,000 seeds / W = 2.2 L); ``size`` overrides the seed count (Voronoi) or W/L (Mikado)."""
+def build_composite(name: str, small: bool, seed: int = 1, size: float | None = None):
+    """(composite, μ, κ, info) of the paper-scale case ``name`` (Voronoi 5·10⁴ seeds / Mikado W = 8.3 L), or of its
+    small version (2,000 seeds / W = 2.2 L); ``size`` overrides the seed count (Voronoi) or W/L (Mikado)."""
     from warpfibre.geometry import mikado, n_fibres_for, network_stats, voronoi
-    from warpfibre.model import build_model
 
     t = time.perf_counter()
     if name == "voronoi":
@@ -95,10 +94,20 @@ def build_case(name: str, small: bool, seed: int = 1, size: float | None = None)
     mu, mu_i = 1.0, 1e3
     kappa = mu * (lbr * lc) ** 2
     comp = base.with_inclusion(length=li, angle=np.pi / 4, mu=mu_i, kappa=k_ratio * kappa)
+    info = dict(case=name, l_c=lc, W_over_lc=base.width / lc, L_i_over_lc=li / lc, kappa_i_over_kappa=k_ratio,
+                mu_i_over_mu=mu_i, lb_over_lc=lbr, build_seconds=time.perf_counter() - t)
+    return comp, mu, kappa, info
+
+
+def build_case(name: str, small: bool, seed: int = 1, size: float | None = None):
+    """(model, info) of :func:`build_composite`'s case."""
+    from warpfibre.model import build_model
+
+    comp, mu, kappa, info = build_composite(name, small, seed, size)
+    t = time.perf_counter()
     model = build_model(comp, mu, kappa)
-    info = dict(case=name, n_dof=model.n_dof, n_segments=model.n_segments, l_c=lc, W_over_lc=base.width / lc,
-                L_i_over_lc=li / lc, kappa_i_over_kappa=k_ratio, mu_i_over_mu=mu_i, lb_over_lc=lbr,
-                build_seconds=time.perf_counter() - t)
+    info.update(n_dof=model.n_dof, n_segments=model.n_segments,
+                build_seconds=info["build_seconds"] + time.perf_counter() - t)
     return model, info
 
 

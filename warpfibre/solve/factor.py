@@ -151,8 +151,7 @@ class CudssFactor(Factor):
 
     method = "cudss"
 
-    def __init__(self, dpattern: DevicePattern, values: wp.array, precision: str = "float64",
-                 reordering: str = "default"):
+    def __init__(self, dpattern: DevicePattern, values: wp.array, precision: str = "float64"):
         import cupy as cp
         import cupyx.scipy.sparse as csp
         from nvmath.sparse.advanced import (DirectSolver, DirectSolverMatrixType, DirectSolverMatrixViewType,
@@ -176,10 +175,6 @@ class CudssFactor(Factor):
         opts = DirectSolverOptions(sparse_system_type=DirectSolverMatrixType.SPD,
                                    sparse_system_view=DirectSolverMatrixViewType.FULL)
         self._solver = DirectSolver(self._a, self._b, options=opts, stream=self._ptr)
-        if reordering != "default":
-            from nvmath.sparse.advanced import DirectSolverReorderingAlg
-
-            self._solver.plan_config.reordering_algorithm = getattr(DirectSolverReorderingAlg, reordering.upper())
         self._solver.plan(stream=self._ptr)
         wp.synchronize_device(self.device)
         self.plan_seconds = time.perf_counter() - t0
