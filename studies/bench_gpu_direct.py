@@ -137,6 +137,7 @@ def run_case(name, args, results, write):
     if not args.device.startswith("cuda"):
         variants = []
     variants += [("host-" + m, m, "float64") for m in args.host_methods.split(",") if m]
+    nxt = None  # (model, Π*, H*, K, f) of the next sweep point, built by the first variant
     for label, method, precision in variants:
         try:
             rows = []
@@ -153,16 +154,17 @@ def run_case(name, args, results, write):
             rec["variants"].append(med)
             log(f"[{name}] {label}: " + json.dumps(med, default=str))
             write()
-            # sweep steps: inclusion stiffness μ_i × 2 (κ_i unchanged): same pattern
-            model2 = build_model(scaled_inclusion(comp, 2.0), mu, kappa)
-            # referee of the next point
-            op2c = StiffnessOperator(model2, device=args.device)
-            ke2 = op2c.element_matrices()
-            k2 = assemble_stiffness(model2, ke2).tocsr()
-            f2 = assemble_load(model2, ke2, GAMMA)
-            pi2, x2, _ = referee(k2, f2, model2.dof_coordinates())
-            H2 = float(op2c.response(op2c.asarray(np.asarray(x2, dtype=np.float64)), GAMMA)[1].sum())
-            k2l, f2l = k2.astype(np.longdouble), f2.astype(np.longdouble)
+            # sweep steps: inclusion stiffness μ_i × 2 (κ_i unchanged): same pattern; its referee once per case
+            if nxt is None:
+                model2 = build_model(scaled_inclusion(comp, 2.0), mu, kappa)
+                op2c = StiffnessOperator(model2, device=args.device)
+                ke2 = op2c.element_matrices()
+                k2 = assemble_stiffness(model2, ke2).tocsr()
+                f2 = assemble_load(model2, ke2, GAMMA)
+                pi2, x2, _ = referee(k2, f2, model2.dof_coordinates())
+                H2 = float(op2c.response(op2c.asarray(np.asarray(x2, dtype=np.float64)), GAMMA)[1].sum())
+                nxt = (model2, pi2, H2, k2.astype(np.longdouble), f2.astype(np.longdouble))
+            model2, pi2, H2, k2l, f2l = nxt
             for srow in sweep_steps(model2, args.device, method, precision, cache):
                 wv = srow.pop("w")
                 srow.update(variant=label, pi_gap_over_H=(potential_ld(k2l, f2l, wv) - pi2) / H2,
