@@ -620,8 +620,8 @@ def _resolve_workers(workers) -> tuple[int | None, int]:
 
 def _run_locked(scene, out: Path, lock: StoreLock, overwrite, workers, gpus, scheduler, progress, hooks) -> RunSummary:
     store = ResultStore.prepare(out, scene, overwrite=overwrite, lock=lock)
-    todo = store.pending(hooks)
     P, R = scene.n_points, scene.n_realisations
+    todo = store.pending(hooks, realisations=R)
     summary = RunSummary(store=out, n_points=P, n_realisations=R, repaired=list(store.repaired))
     summary.skipped = P * R - sum(len(v) for v in todo.values())
     summary.failed_before = int(sum(1 for i, k in zip(*np.nonzero(store.status() == FAILED))

@@ -301,11 +301,30 @@ class Scene:
     @property
     def fingerprint(self) -> str:
         """sha256 of everything that changes results (not name/description)."""
+        return self._digest(self._result_dict())
+
+    @property
+    def ensemble_fingerprint(self) -> str:
+        """sha256 of everything that changes results except the number of realisations.
+
+        Two scenes with the same ensemble fingerprint compute the same values for
+        every realisation both have (realisation k always uses seed base_seed + k),
+        so a store of one can be grown to the other (:meth:`ResultStore.prepare`).
+        """
+        d = self._result_dict()
+        d["ensemble"].pop("realisations", None)
+        return self._digest(d)
+
+    def _result_dict(self) -> dict:
         d = self.as_dict()
         d.pop("name", None)
         d.pop("description", None)
         if d.get("network", {}).get("kind") == "file" or "file" in d.get("network", {}):
             d["network"]["file"] = dict(d["network"]["file"], path=str(self.networks[0].get("path", "")))
+        return d
+
+    @staticmethod
+    def _digest(d: dict) -> str:
         return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()
 
     def summary(self) -> str:

@@ -64,6 +64,7 @@ STORE_FORMAT = 2  # 2: an ok point has a chunk in every result array (fill value
 REALISATIONS_GROUP = "realisations"
 ANALYSIS_GROUP = "analysis"
 HOOKS_GROUP = "hooks"
+REVISION_ARRAY = "revision"  # (point, realisation) int16: which entry of attrs["revisions"] computed it
 _TMP_PREFIX = "_tmp_"
 
 
@@ -258,11 +259,13 @@ class ResultStore:
             check_target(path, scene, overwrite=overwrite)  # again, under the lock
             fp, _ = _read_fingerprint(path)
             st = None
-            if fp == scene.fingerprint and not overwrite:
+            if (fp == scene.fingerprint or _growable(path, scene)) and not overwrite:
                 st = cls(path, mode="r+", lock_token=None if own else lk.token)
                 if st.attrs.get("layout_complete"):
                     remove_partial_files(path)
                     _remove_tmp_analyses(path)
+                    if fp != scene.fingerprint:
+                        st._grow(scene)
                     st.repaired = st.reset_damaged()
                 else:
                     st = None
@@ -287,6 +290,7 @@ class ResultStore:
         # interrupted creation is provably ours.
         root = zarr.open_group(store=store, mode="a", attributes={
             "store_format": STORE_FORMAT, "scene_name": scene.name, "scene_fingerprint": scene.fingerprint,
+            "ensemble_fingerprint": scene.ensemble_fingerprint,
             "result_arrays": [v.name for v in variables(scene)], "sweep_paths": scene.sweep_paths,
             "layout_complete": False})
         P, R = scene.n_points, scene.n_realisations
@@ -332,12 +336,18 @@ class ResultStore:
                 v.name, shape=shape, chunks=chunks, dtype=str if v.dtype == "str" else v.dtype,
                 fill_value=v.fill, dimension_names=["point", "realisation", *(d for d, _ in v.extra)], attributes=attrs,
             )
+        root.create_array(REVISION_ARRAY, shape=(P, R), chunks=(1, 1), dtype="int16", fill_value=-1,
+                          dimension_names=["point", "realisation"],
+                          attributes={"long_name": "scene revision that computed the point (index into the "
+                                                   "store's 'revisions' attribute; -1: not computed)",
+                                      "coordinates": coords})
         root.create_group(REALISATIONS_GROUP, attributes={"layout": "r{k:05d}/p{i:04d}: ragged per-point data"})
         now = _now()
         root.attrs.update(_jsonable({
             "store_format": STORE_FORMAT,
             "scene_name": scene.name,
             "scene_fingerprint": scene.fingerprint,
+            "ensemble_fingerprint": scene.ensemble_fingerprint,
             "scene": scene.as_dict(),
             "scene_toml": scene.text,
             "scene_source": scene.source,
@@ -351,6 +361,7 @@ class ResultStore:
             "n_realisations": R,
             "created": now,
             "updated": now,
+            "revisions": [_revision(scene, now)],
             "runs": [],
             **provenance(),
             "layout_complete": True,
@@ -380,13 +391,17 @@ class ResultStore:
         r = self.values("reason")
         return np.array(np.asarray(r).tolist(), dtype=object).reshape(self.shape)
 
-    def pending(self, hooks=()) -> dict[int, list[int]]:
+    def pending(self, hooks=(), realisations: int | None = None) -> dict[int, list[int]]:
         """{realisation: [pending points]} for every realisation with work left.
 
         hooks: names of solve hooks the run uses (:func:`warpfibre.run.run_scene`);
         a finished (ok) point that lacks the results of one of them is pending too.
+        realisations: only the first ``realisations`` realisations are considered
+        (a store grown earlier may hold more than the scene now asks for).
         """
         s = self.status()
+        if realisations is not None:
+            s = s[:, :realisations]
         todo = s == PENDING
         for name in hooks:
             for i, k in zip(*np.nonzero(s == OK)):
@@ -443,6 +458,7 @@ class ResultStore:
                 value = np.full(a.shape[2:], a.fill_value, dtype=a.dtype) if a.ndim > 2 else a.fill_value
             self.array(name)[i, k] = value
         self.array("reason")[i, k] = ""
+        self._write_revision(i, k)
         DurableStore.sync()
         self.array("status")[i, k] = OK
 
@@ -452,8 +468,59 @@ class ResultStore:
         k, i = int(realisation), int(point)
         with _all_chunks():
             self.array("reason")[i, k] = str(reason)[:2000] or "failed"
+            self._write_revision(i, k)
             DurableStore.sync()
             self.array("status")[i, k] = FAILED
+
+    def _write_revision(self, i: int, k: int) -> None:
+        if REVISION_ARRAY in self.group:  # stores laid out before revisions were recorded have none
+            self.array(REVISION_ARRAY)[i, k] = len(self.attrs.get("revisions", [None])) - 1
+
+    def _grow(self, scene) -> None:
+        """Take in ``scene``, which differs from the store's only in its number of realisations.
+
+        Realisations the store lacks are appended (pending, nothing else
+        changes: every chunk already written stays as it is, bit for bit);
+        realisations beyond the scene's count are kept, not deleted. The
+        store's scene becomes ``scene``, recorded as a new entry of the
+        ``revisions`` attribute; :data:`REVISION_ARRAY` says which revision
+        computed each point. Safe to interrupt: the target count is recorded
+        first and a later :meth:`prepare` with the same scene finishes the job
+        (resizing to the same shape is a no-op).
+        """
+        self._check_lock()
+        g = self.group
+        P, R_old = self.shape
+        R = max(R_old, scene.n_realisations, int(g.attrs.get("growing_to", 0)))
+        g.attrs.update({"growing_to": R})
+        with _all_chunks():
+            for name in [*self.result_arrays(), REVISION_ARRAY]:
+                if name in g:
+                    a = g[name]
+                    a.resize((a.shape[0], R, *a.shape[2:]))
+            for name, values in (("realisation", np.arange(R, dtype=np.int32)),
+                                 ("seed", np.array([scene.seed(k) for k in range(R)], dtype=np.int64))):
+                a = g[name]
+                old = np.asarray(a[...])
+                if not np.array_equal(old, values[:len(old)]):
+                    raise StoreMismatch(f"store {str(self.path)!r}: coordinate {name!r} of the store does not match "
+                                        "the scene's; cannot grow it (use another --out)")
+                a.resize((R,))
+                a[...] = values
+        now = _now()
+        revisions = list(g.attrs.get("revisions") or [{"fingerprint": g.attrs.get("scene_fingerprint"),
+                                                       "n_realisations": R_old, "created": g.attrs.get("created")}])
+        revisions.append(_revision(scene, now))
+        attrs = {k: v for k, v in g.attrs.items() if k != "growing_to"}
+        attrs.update(_jsonable({
+            "scene_name": scene.name, "scene_fingerprint": scene.fingerprint,
+            "ensemble_fingerprint": scene.ensemble_fingerprint, "scene": scene.as_dict(), "scene_toml": scene.text,
+            "scene_source": scene.source, "scene_dir": str(scene.base_dir) if scene.base_dir else None,
+            "scene_overrides": dict(getattr(scene, "overrides", {}) or {}), "n_realisations": R,
+            "revisions": revisions, "updated": now}))
+        g.attrs.put(attrs)  # one metadata write: 'growing_to' goes with the one that records the growth
+        self._arrays = {}
+        self.consolidate()
 
     def _check_lock(self) -> None:
         if self.lock_token is not None:
@@ -807,6 +874,22 @@ def _remove_tmp_analyses(path: Path) -> None:
                 shutil.rmtree(d, ignore_errors=True)
 
 
+def _revision(scene, when: str) -> dict:
+    """One entry of a store's ``revisions`` attribute: the scene that computed (part of) it."""
+    return {"fingerprint": scene.fingerprint, "n_realisations": scene.n_realisations, "created": when,
+            "scene_toml": scene.text}
+
+
+def _growable(path: Path, scene) -> bool:
+    """True if the store at ``path`` differs from ``scene`` only in the number of realisations."""
+    try:
+        attrs = json.loads((path / "zarr.json").read_text()).get("attributes", {})
+    except (OSError, ValueError):
+        return False
+    return bool(attrs.get("ensemble_fingerprint")) and attrs["ensemble_fingerprint"] == getattr(
+        scene, "ensemble_fingerprint", None)
+
+
 def _read_fingerprint(path: Path) -> tuple[str | None, str | None]:
     meta = path / "zarr.json"
     if not meta.is_file():
@@ -900,7 +983,7 @@ def check_target(path, scene=None, *, overwrite: bool = False) -> None:
                 f"{where}: exists and is not a warpfibre results store (no scene fingerprint in its zarr.json); "
                 "warpfibre writes only into a new or empty folder or a store it wrote. Choose another path.")
         return
-    if scene is not None and fp == scene.fingerprint and not overwrite:
+    if scene is not None and (fp == scene.fingerprint or _growable(path, scene)) and not overwrite:
         return
     if not overwrite:
         raise StoreMismatch(
