@@ -945,7 +945,7 @@ def _store_entries(path: Path) -> tuple[list[Path], list[Path]]:
     return ours, foreign
 
 
-_COORDINATE_NAMES = {"point", "realisation", "seed", "family", "mode", "r_over_lc", "r_edges_over_lc"}
+_COORDINATE_NAMES = {"point", "realisation", "seed", "family", "mode", "r_over_lc", "r_edges_over_lc", REVISION_ARRAY}
 
 
 def _is_within(a: Path, b: Path) -> bool:
