@@ -170,10 +170,13 @@ def test_overrides_are_recorded_as_the_scene_that_ran(tmp_path):
     assert a["scene_fingerprint"] == scene.with_overrides({"ensemble.realisations": 1}).fingerprint
     assert tomllib.loads(a["scene_toml"])["ensemble"]["realisations"] == 1
     assert a["scene_overrides"] == {"ensemble.realisations": 1} and st.scene.n_realisations == 1
-    # resuming needs the same overrides (else it is another scene)
+    # resuming needs the same overrides (else it is another scene) ...
     assert run_scene(path, tmp_path / "r.zarr", progress=False, overrides={"ensemble.realisations": 1}).skipped == 1
     with pytest.raises(StoreMismatch):
-        run_scene(path, tmp_path / "r.zarr", progress=False)
+        run_scene(path, tmp_path / "r.zarr", progress=False, overrides={"solver.options": {"refine": 2}})
+    # ... except the realisation count: dropping that override grows the store to the file's 3 realisations
+    s = run_scene(path, tmp_path / "r.zarr", progress=False)
+    assert (s.done, s.skipped) == (2, 1) and open_store(tmp_path / "r.zarr").attrs["scene_overrides"] == {}
 
 
 def test_dask_equals_serial(tmp_path, monkeypatch):

@@ -51,12 +51,13 @@ def test_write_point_then_status(tmp_path):
 
 def test_refuses_other_scene_unless_overwrite(tmp_path):
     a = load_scene(tiny_scene(tmp_path, realisations=2))
-    b = load_scene(tiny_scene(tmp_path, realisations=3, name="b.toml"))
+    # another sweep (a realisation count alone would grow the store: tests/store/test_grow.py)
+    b = load_scene(tiny_scene(tmp_path, realisations=3, angles=(0.0, 30.0, 60.0), name="b.toml"))
     ResultStore.prepare(tmp_path / "r.zarr", a)
     with pytest.raises(StoreMismatch, match="different scene"):
         ResultStore.prepare(tmp_path / "r.zarr", b)
     st = ResultStore.prepare(tmp_path / "r.zarr", b, overwrite=True)
-    assert st.shape == (2, 3)
+    assert st.shape == (3, 3)
     (tmp_path / "other").mkdir()
     (tmp_path / "other" / "x.txt").write_text("not a store")
     with pytest.raises(StoreMismatch, match="not a warpfibre results store"):
