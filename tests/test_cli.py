@@ -39,7 +39,7 @@ def test_run_show_export(tmp_path):
     assert text.startswith("# vtk DataFile Version 3.0") and "LINES" in text and "SCALARS family int 1" in text
     assert "SCALARS energy_bend double 1" in text and "VECTORS displacement double" in text
     # another scene into the same store is refused, --overwrite replaces it
-    other = tiny_scene(tmp_path, realisations=1, name="other.toml")
+    other = tiny_scene(tmp_path, realisations=1, angles=[0.0, 30.0], name="other.toml")
     r = cli("run", other, "--out", out, "--quiet", check=False)
     assert r.returncode == 2 and "different scene" in r.stderr
     r = cli("run", other, "--out", out, "--quiet", "--overwrite")
