@@ -21,17 +21,59 @@ PRECISIONS = {"float64": (wp.float64, np.float64), "float32": (wp.float32, np.fl
 _initialised = False
 
 
+# printed by Warp's native library (not its logger) on every init of a machine without a CUDA driver
+_NATIVE_NOTICES = ("Warp CUDA warning: Could not find or load the NVIDIA CUDA driver",)
+
+
 def init_warp() -> None:
-    """Initialise Warp once, quietly; the kernel cache honours WARP_CACHE_PATH."""
+    """Initialise Warp once, quietly; the kernel cache honours WARP_CACHE_PATH.
+
+    Quiet: Warp's log level is set to warnings (no init banner, no per-module load lines;
+    ``warp.config.log_level``, the logging API of warp-lang >= 1.20, ``warp.config.quiet`` before
+    it), and the native library's "no CUDA driver" notice of a CPU-only machine is dropped. Every
+    other line Warp's native code writes to stderr during init is passed through.
+    """
     global _initialised
     if _initialised:
         return
-    wp.config.quiet = True
+    if hasattr(wp, "LOG_WARNING"):
+        wp.config.log_level = wp.LOG_WARNING
+    else:  # warp-lang < 1.20
+        wp.config.quiet = True
     cache = os.environ.get("WARP_CACHE_PATH")
     if cache:
         wp.config.kernel_cache_dir = cache
-    wp.init()
+    _without_native_notices(wp.init)
     _initialised = True
+
+
+def _without_native_notices(fn) -> None:
+    """Call ``fn`` with file descriptor 2 captured; write back what it printed, less ``_NATIVE_NOTICES``."""
+    import sys
+    import tempfile
+
+    try:
+        sys.stderr.flush()
+        saved = os.dup(2)
+    except (OSError, ValueError):  # no usable fd 2: nothing to filter
+        fn()
+        return
+    with tempfile.TemporaryFile() as tmp:
+        os.dup2(tmp.fileno(), 2)
+        try:
+            fn()
+        finally:
+            try:
+                sys.stderr.flush()
+            finally:
+                os.dup2(saved, 2)
+                os.close(saved)
+            tmp.seek(0)
+            kept = [line for line in tmp.read().decode(errors="replace").splitlines(keepends=True)
+                    if not line.startswith(_NATIVE_NOTICES)]
+            if kept:
+                sys.stderr.write("".join(kept))
+                sys.stderr.flush()
 
 
 def resolve_device(device: str | None) -> str:
