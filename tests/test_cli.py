@@ -27,7 +27,7 @@ def test_run_show_export(tmp_path):
     scene = tiny_scene(tmp_path, realisations=2, angles=[0.0, 45.0])
     out = tmp_path / "res.zarr"
     r = cli("run", scene, "--out", out)
-    assert "4 ok, 0 failed" in r.stdout and "realisations" in r.stderr  # tqdm bar on stderr
+    assert "4 ok, 0 failed" in r.stdout and "point solves" in r.stderr  # tqdm bar on stderr
     ds = xr.open_zarr(out)
     assert ds.dH_over_H0.dims == ("point", "realisation") and np.isfinite(ds.dH_over_H0.values).all()
     r = cli("show", out, "--figure", tmp_path / "fig.png")
@@ -222,3 +222,13 @@ def test_unwritable_outputs_are_refused_before_any_compute(tmp_path, capsys, mon
     for bad in ("abc", "0"):
         assert main(["run", str(scene), "--out", str(tmp_path / f"w{bad}.zarr"), "--workers", bad, "--quiet"]) == 2
         assert "--workers" in capsys.readouterr().err and not (tmp_path / f"w{bad}.zarr").exists()
+
+
+def test_run_prints_no_warp_banner_and_counts_point_solves(tmp_path):
+    """The installed Warp's init banner, module-load lines and no-CUDA-driver notice stay out of the
+    output, in this process and in every dask worker; the progress bar counts point solves."""
+    scene = tiny_scene(tmp_path, realisations=2, angles=[0.0, 45.0])
+    for extra in ([], ["--workers", "2"]):
+        r = cli("run", scene, "--out", tmp_path / f"r{len(extra)}.zarr", *extra)
+        assert "Warp" not in r.stdout + r.stderr, r.stdout + r.stderr
+        assert "4/4" in r.stderr and "point" in r.stderr and "realisations:" not in r.stderr

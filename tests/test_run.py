@@ -346,3 +346,30 @@ def test_pcg_sweep_updates_one_preconditioner_per_realisation(tmp_path, monkeypa
     used = [c for c in made if c.builds or c.updates]
     assert len(used) == 2  # one per realisation
     assert all((c.builds, c.updates, c.warm_starts) == (1, 2, 2) for c in used)
+
+
+def test_progress_counts_point_solves_as_they_finish(tmp_path, monkeypatch):
+    """The bar steps once per point solve (not per realisation), serially and from dask workers: when a
+    realisation's result arrives, every one of its points was already counted (dask: as worker events)."""
+    import warpfibre.run as run_mod
+
+    seen = []
+
+    class Recording(run_mod._PointProgress):
+        def __init__(self, total, enabled):
+            super().__init__(total, enabled)
+            seen.append(self)
+            self.at_result = []
+
+        def realisation(self, result, points):
+            k = result["realisation"]  # which of its points were counted before the fallback below
+            self.at_result.append((k, sorted(i for kk, i in self._seen if kk == k)))
+            super().realisation(result, points)
+
+    monkeypatch.setattr(run_mod, "_PointProgress", Recording)
+    scene = tiny_scene(tmp_path, realisations=2, angles=[0.0, 30.0, 60.0])
+    for workers in (None, 2):
+        s = run_scene(scene, tmp_path / f"w{workers}.zarr", workers=workers, progress=True)
+        bar = seen[-1]
+        assert s.done == 6 and bar._bar.total == 6 and bar.n == 6
+        assert sorted(bar.at_result) == [(0, [0, 1, 2]), (1, [0, 1, 2])], (workers, bar.at_result)

@@ -343,7 +343,7 @@ def _check_hooks(hooks) -> dict:
 
 
 def solve_realisation(scene: Scene, store: ResultStore | str | Path, realisation: int, points=None,
-                      hooks=None, lock_token: str | None = None) -> dict:
+                      hooks=None, lock_token: str | None = None, progress=None) -> dict:
     """Solve and write the given (default: pending) points of one realisation.
 
     A failing point is written as failed with its reason and the others go on.
@@ -352,6 +352,8 @@ def solve_realisation(scene: Scene, store: ResultStore | str | Path, realisation
     (dask workers get it with ``store`` as a path): every write first checks
     that the store is still locked with it, so a worker never writes into a
     store another run has taken over.
+    progress: ``callable(realisation, point, ok)`` called after each point is written (ok: bool);
+    the runner's progress bar counts point solves with it (in dask workers: :func:`worker_progress`).
     Returns ``{"realisation", "ok", "failed", "seconds", "reasons"}``.
     """
     t0 = time.perf_counter()
@@ -372,6 +374,8 @@ def solve_realisation(scene: Scene, store: ResultStore | str | Path, realisation
             reasons[int(i)] = _reason(exc)
             store.write_failure(realisation, i, reasons[int(i)])
             failed += 1
+            if progress is not None:
+                progress(int(realisation), int(i), False)
             continue
         outs = {}
         if hooks:  # a hook that raises is a bug in the study: stop, leaving the point pending
@@ -384,6 +388,8 @@ def solve_realisation(scene: Scene, store: ResultStore | str | Path, realisation
             scalars.pop("result_status", None)
         store.write_point(realisation, i, scalars, fields, geometry, hooks=outs)
         ok += 1
+        if progress is not None:
+            progress(int(realisation), int(i), True)
     return {"realisation": int(realisation), "ok": ok, "failed": failed, "seconds": time.perf_counter() - t0,
             "reasons": reasons}
 
@@ -451,11 +457,70 @@ class RunSummary:
         return "\n".join(lines)
 
 
-def _progress(total: int, enabled: bool):
-    from tqdm.auto import tqdm
+PROGRESS_TOPIC = "warpfibre-progress"  # dask event topic: one event per finished point solve
 
-    return tqdm(total=total, unit="real", desc="realisations", disable=not enabled, dynamic_ncols=True,
-                bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} [{elapsed}<{remaining}, {rate_fmt}]{postfix}")
+
+class _PointProgress:
+    """The run's progress bar: one step per point solve (ok or failed), with elapsed time and ETA.
+
+    Points are reported as they finish (:meth:`point`: serially by :func:`solve_realisation`, from dask
+    workers as events on :data:`PROGRESS_TOPIC`) and again when their realisation's result arrives
+    (:meth:`realisation`), which counts any whose event was lost or is late; each point counts once.
+    Thread-safe (dask delivers events on the client's event-loop thread).
+    """
+
+    def __init__(self, total: int, enabled: bool):
+        import threading
+
+        from tqdm.auto import tqdm
+
+        self._bar = tqdm(total=total, unit="point", desc="point solves", disable=not enabled, dynamic_ncols=True,
+                         bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} [{elapsed}<{remaining}, {rate_fmt}]{postfix}")
+        self._seen: set[tuple[int, int]] = set()
+        self._failed = 0
+        self._lock = threading.Lock()
+
+    @property
+    def n(self) -> int:
+        return len(self._seen)
+
+    def point(self, realisation: int, point: int, ok: bool = True) -> None:
+        with self._lock:
+            key = (int(realisation), int(point))
+            if key in self._seen:
+                return
+            self._seen.add(key)
+            if not ok:
+                self._failed += 1
+                self._bar.set_postfix_str(f"{self._failed} failed", refresh=False)
+            self._bar.update(1)
+
+    def event(self, event) -> None:
+        """A dask event ``(timestamp, {"realisation", "point", "ok"})`` from :func:`worker_progress`."""
+        msg = event[1] if isinstance(event, (tuple, list)) and len(event) == 2 else event
+        try:
+            self.point(msg["realisation"], msg["point"], bool(msg.get("ok", True)))
+        except (KeyError, TypeError):  # not ours
+            pass
+
+    def realisation(self, result: dict, points) -> None:
+        """Count the points of a finished realisation that were not reported yet."""
+        failed = set(result.get("reasons", {}))
+        for i in points:
+            self.point(result["realisation"], int(i), int(i) not in failed)
+
+    def close(self) -> None:
+        self._bar.close()
+
+
+def worker_progress(realisation: int, point: int, ok: bool) -> None:
+    """:func:`solve_realisation`'s ``progress`` in a dask worker: an event the runner's bar counts."""
+    from distributed import get_worker
+
+    try:
+        get_worker().log_event(PROGRESS_TOPIC, {"realisation": int(realisation), "point": int(point), "ok": bool(ok)})
+    except Exception:  # noqa: BLE001 - progress is best effort; the realisation's result counts the point anyway
+        pass
 
 
 def _warm_kernels(scene: Scene) -> None:
@@ -631,24 +696,23 @@ def _run_locked(scene, out: Path, lock: StoreLock, overwrite, workers, gpus, sch
     summary.device = os.environ.get(DEVICE_ENV) or ("cuda (one per worker)" if gpus else resolve_device(scene.data["solver"]["device"]))
     started = time.time()
     t0 = time.perf_counter()
-    bar = _progress(len(todo), progress and bool(todo))
+    bar = _PointProgress(sum(len(v) for v in todo.values()), progress and bool(todo))
 
     def account(r):
         summary.done += r["ok"]
         summary.failed += r["failed"]
         for i, why in r["reasons"].items():
             summary.reasons[(r["realisation"], int(i))] = why
-        bar.update(1)
-        if summary.failed:
-            bar.set_postfix_str(f"{summary.failed} failed", refresh=False)
+        bar.realisation(r, todo[r["realisation"]])
 
     try:
         if todo and scheduler is None and (workers is None or workers == 1):
             summary.workers = "serial"
             for k, pts in todo.items():
-                account(solve_realisation(scene, store, k, pts, hooks))
+                account(solve_realisation(scene, store, k, pts, hooks, progress=bar.point))
         elif todo:
-            summary.workers = _run_dask(scene, store, todo, workers, scheduler, gpus, account, hooks, lock.token)
+            summary.workers = _run_dask(scene, store, todo, workers, scheduler, gpus, account, hooks, lock.token,
+                                        bar)
     finally:
         bar.close()
         summary.seconds = time.perf_counter() - t0
@@ -663,8 +727,11 @@ def _run_locked(scene, out: Path, lock: StoreLock, overwrite, workers, gpus, sch
     return summary
 
 
-def _run_dask(scene, store, todo, workers, scheduler, gpus, account, hooks=None, lock_token=None) -> str:
-    """Solve ``todo`` on dask; the workers write their chunks under the caller's lock (``lock_token``)."""
+def _run_dask(scene, store, todo, workers, scheduler, gpus, account, hooks=None, lock_token=None, bar=None) -> str:
+    """Solve ``todo`` on dask; the workers write their chunks under the caller's lock (``lock_token``).
+
+    bar: a :class:`_PointProgress`; the workers report each point solve to it as a dask event.
+    """
     from dask.distributed import Client, LocalCluster, as_completed
 
     cluster = None
@@ -681,8 +748,10 @@ def _run_dask(scene, store, todo, workers, scheduler, gpus, account, hooks=None,
         root = _cache_root()
         cache_dir = root / "workers" if root else Path.home() / ".cache" / "warpfibre" / "warp-workers"
         client.register_plugin(__getattr__("WorkerSetup")(str(cache_dir), str(root) if root else None, gpus))
+        if bar is not None:
+            client.subscribe_topic(PROGRESS_TOPIC, bar.event)
         futures = [client.submit(solve_realisation, scene, str(store.path), k, pts, hooks or None, lock_token,
-                                 key=f"realisation-{k}", pure=False)
+                                 worker_progress if bar is not None else None, key=f"realisation-{k}", pure=False)
                    for k, pts in todo.items()]
         for fut in as_completed(futures):
             account(fut.result())
