@@ -54,19 +54,18 @@ def summary_table(store, status: np.ndarray | None = None) -> tuple[list[str], l
     with damaged points set to pending, so they are not counted as ok.
     """
     g = store.group
-    attrs = store.attrs
     status = store.status() if status is None else status
-    paths = list(attrs.get("sweep_paths", []))
+    sweep = store.sweep_coordinates()  # [(scene key, coordinate name)]
     quantities = [q for q in ("dH_over_H0", "G_over_affine", "G", "H", "nonaffine_mean") if q in g]
     if "dH_over_H0" in g:  # G_affine of a composite is dominated by the inclusion: not informative
         quantities.remove("G_over_affine")
-    header = ["point", *paths, "ok", "failed", *quantities]
+    header = ["point", *(name for _, name in sweep), "ok", "failed", *quantities]
     rows, stats = [], {q: [] for q in quantities}
-    coords = {p: store.values(p) for p in paths}
+    coords = {name: store.values(name) for _, name in sweep}
     data = {q: np.asarray(store.values(q), dtype=np.float64) for q in quantities}
     for i in range(status.shape[0]):
         okm = status[i] == 1
-        row = [str(i)] + [_short(coords[p][i]) for p in paths]
+        row = [str(i)] + [_short(coords[name][i]) for _, name in sweep]
         row += [f"{int(okm.sum())}/{status.shape[1]}", str(int((status[i] == 2).sum()))]
         for q in quantities:
             m, se, n = _mean_se(data[q][i][okm])
@@ -99,8 +98,9 @@ def standard_figure(store, path, status: np.ndarray | None = None) -> Path:
     g = store.group
     attrs = store.attrs
     status = store.status() if status is None else status
-    paths = list(attrs.get("sweep_paths", []))
-    coords = {p: store.values(p) for p in paths}
+    sweep = store.sweep_coordinates()  # [(scene key, coordinate name)]
+    paths = [name for _, name in sweep]
+    coords = {name: store.values(name) for name in paths}
     numeric = [p for p in paths if coords[p].dtype.kind in "iuf"]
     xpath = max(numeric, key=lambda p: len(np.unique(coords[p])), default=None)
     others = [p for p in paths if p != xpath]

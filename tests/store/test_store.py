@@ -22,7 +22,8 @@ def test_layout_dims_chunks_and_provenance(tmp_path):
     ds = xr.open_zarr(tmp_path / "r.zarr")
     assert dict(ds.sizes) == {"point": 2, "realisation": 2, "family": 3, "mode": 4, "r_bin": 7, "r_edge": 8}
     assert ds["energy"].dims == ("point", "realisation", "family", "mode")
-    assert "inclusion.angle_deg" in ds.coords and list(ds["inclusion.angle_deg"].values) == [0.0, 45.0]
+    assert "angle_deg" in ds.coords and list(ds.angle_deg.values) == [0.0, 45.0]  # plain name: attribute access
+    assert ds.angle_deg.attrs["scene_key"] == "inclusion.angle_deg" and "inclusion.angle_deg" not in ds
     assert list(ds["seed"].values) == [7, 8] and list(ds["mode"].values) == ["total", "stretch", "bend", "shear"]
     assert (ds["status"].values == PENDING).all() and np.isnan(ds["H"].values).all()
     g = zarr.open_group(str(tmp_path / "r.zarr"), mode="r", use_consolidated=False)

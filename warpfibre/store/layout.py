@@ -4,8 +4,10 @@ Root arrays are preallocated when the store is created, so concurrent workers
 only ever write disjoint chunks (chunk = one sweep point x one realisation):
 
 * coordinates: ``point``, ``realisation``, ``seed`` (per realisation), one
-  array per swept parameter path over ``point`` (e.g. ``inclusion.angle_deg``),
-  ``family`` / ``mode`` labels, ``r_over_lc`` (delta_theta bins);
+  array per swept parameter over ``point``, named plainly (``angle_deg`` for
+  the scene key ``inclusion.angle_deg``, :mod:`warpfibre.store.names`; the
+  key is its ``scene_key`` attribute), ``family`` / ``mode`` labels,
+  ``r_over_lc`` (delta_theta bins);
 * ``status`` (0 pending, 1 ok, 2 failed) and ``reason`` per (point, realisation);
 * scalar results (energies, moduli, dH/H0, solver record ...) per
   (point, realisation[, family, mode | r_bin]).
@@ -37,6 +39,7 @@ import zarr
 from ..errors import InputError
 from .durable import PARTIAL_SUFFIX, DurableStore, remove_partial_files
 from .lock import LOCK_NAME, StoreLock, check_lock
+from .names import coordinate_names
 from ..checks import jsonable as _jsonable
 
 __all__ = [
@@ -60,7 +63,9 @@ PENDING, OK, FAILED = 0, 1, 2
 STATUS_MEANINGS = {PENDING: "pending", OK: "ok", FAILED: "failed"}
 FAMILIES = ("all", "base", "inclusion")
 MODES = ("total", "stretch", "bend", "shear")
-STORE_FORMAT = 2  # 2: an ok point has a chunk in every result array (fill values written too)
+# 2: an ok point has a chunk in every result array (fill values written too);
+# 3: sweep coordinates named plainly (root attribute sweep_names; format <= 2: named by the dotted scene key)
+STORE_FORMAT = 3
 REALISATIONS_GROUP = "realisations"
 ANALYSIS_GROUP = "analysis"
 HOOKS_GROUP = "hooks"
@@ -288,10 +293,11 @@ class ResultStore:
         root = zarr.open_group(store=store, mode="a", attributes={
             "store_format": STORE_FORMAT, "scene_name": scene.name, "scene_fingerprint": scene.fingerprint,
             "result_arrays": [v.name for v in variables(scene)], "sweep_paths": scene.sweep_paths,
-            "layout_complete": False})
+            "sweep_names": coordinate_names(scene.sweep_paths), "layout_complete": False})
         P, R = scene.n_points, scene.n_realisations
         paths = scene.sweep_paths
-        coords = " ".join(["seed", *paths])
+        names = coordinate_names(paths)
+        coords = " ".join(["seed", *names])
 
         def coord(name, values, dim, attrs=None):
             values = np.asarray(values)
@@ -305,12 +311,15 @@ class ResultStore:
         coord("realisation", np.arange(R, dtype=np.int32), "realisation", {"long_name": "realisation index"})
         coord("seed", np.array([scene.seed(k) for k in range(R)], dtype=np.int64), "realisation",
               {"long_name": "geometry seed (same at every sweep point)"})
-        for p in paths:
+        from ..scene.schema import scalar_paths
+
+        docs = {k: v.doc for k, v in scalar_paths(sweepable_only=True).items()}
+        for p, name in zip(paths, names):
             vals = [pt[p] for pt in scene.points]
             arr = np.array(vals)
             if arr.dtype.kind == "b":
                 arr = arr.astype(np.int8)
-            coord(p, arr, "point", {"long_name": f"swept parameter {p}"})
+            coord(name, arr, "point", {"long_name": docs.get(p) or f"swept parameter {p}", "scene_key": p})
         coord("family", np.array(FAMILIES), "family")
         coord("mode", np.array(MODES), "mode")
         if "delta_theta" in scene.outputs:
@@ -345,6 +354,7 @@ class ResultStore:
             "scene_overrides": dict(getattr(scene, "overrides", {}) or {}),
             "point_labels": [scene.point_label(i) for i in range(P)],
             "sweep_paths": paths,
+            "sweep_names": names,
             "outputs": list(scene.outputs),
             "result_arrays": [v.name for v in variables(scene)],
             "n_points": P,
@@ -368,6 +378,19 @@ class ResultStore:
         self._arrays = {}
 
     # ------------------------------------------------------------ status
+    def sweep_coordinates(self) -> list[tuple[str, str]]:
+        """``[(scene key, coordinate array name)]`` of the swept parameters, in sweep order.
+
+        Stores of format 3 name them plainly (``("inclusion.angle_deg", "angle_deg")``); stores written
+        before (format <= 2) by the dotted key itself, which is returned as the name.
+        """
+        a = self.attrs
+        paths = list(a.get("sweep_paths", []))
+        names = a.get("sweep_names")
+        if names is None or len(names) != len(paths):
+            names = paths
+        return list(zip(paths, names))
+
     @property
     def shape(self) -> tuple[int, int]:
         return tuple(self.array("status").shape)
@@ -850,6 +873,7 @@ def _store_entries(path: Path) -> tuple[list[Path], list[Path]]:
     if not meta.get("consolidated_metadata"):  # an interrupted creation: the root arrays it made so far
         names |= {v for v in meta.get("attributes", {}).get("result_arrays", [])}
         names |= _COORDINATE_NAMES | set(meta.get("attributes", {}).get("sweep_paths", []))
+        names |= set(meta.get("attributes", {}).get("sweep_names", []))
     ours, foreign = [], []
     for e in sorted(path.iterdir()):
         n = e.name
