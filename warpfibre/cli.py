@@ -89,50 +89,10 @@ def format_table(header: list[str], rows: list[list[str]]) -> str:
 
 # ------------------------------------------------------------------ figure
 def standard_figure(store, path, status: np.ndarray | None = None) -> Path:
-    """δH/H₀ (if there is an inclusion) and G/G_affine vs the main swept parameter, mean ± s.e."""
-    import matplotlib
+    """The standard figure of a store (:func:`warpfibre.figures.standard_figure`)."""
+    from .figures import standard_figure as figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    g = store.group
-    attrs = store.attrs
-    status = store.status() if status is None else status
-    sweep = store.sweep_coordinates()  # [(scene key, coordinate name)]
-    paths = [name for _, name in sweep]
-    coords = {name: store.values(name) for name in paths}
-    numeric = [p for p in paths if coords[p].dtype.kind in "iuf"]
-    xpath = max(numeric, key=lambda p: len(np.unique(coords[p])), default=None)
-    others = [p for p in paths if p != xpath]
-    panels = ["dH_over_H0"] if "dH_over_H0" in g else ["G_over_affine"]
-    labels = {"dH_over_H0": r"$\delta H / H_0$", "G_over_affine": r"$G / G_{\rm affine}$"}
-    fig, axes = plt.subplots(1, len(panels), figsize=(5.2 * len(panels), 4.0), squeeze=False)
-    P = status.shape[0]
-    groups: dict[tuple, list[int]] = {}
-    for i in range(P):
-        groups.setdefault(tuple(_short(coords[p][i]) for p in others), []).append(i)
-    for ax, q in zip(axes[0], panels):
-        vals = np.asarray(store.values(q), dtype=np.float64)
-        for key, idx in groups.items():
-            x = coords[xpath][idx].astype(float) if xpath else np.arange(len(idx))
-            ms = [_mean_se(vals[i][status[i] == 1]) for i in idx]
-            m = np.array([a for a, _, _ in ms])
-            se = np.nan_to_num(np.array([b for _, b, _ in ms]))
-            order = np.argsort(x)
-            lab = ", ".join(f"{p.split('.')[-1]}={v}" for p, v in zip(others, key)) or None
-            ax.errorbar(x[order], m[order], yerr=se[order], marker="o", capsize=3, label=lab)
-        ax.set_xlabel(xpath or "sweep point")
-        ax.set_ylabel(labels[q])
-        ax.grid(alpha=0.3)
-        if len(groups) > 1:
-            ax.legend(fontsize=8)
-    R = status.shape[1]
-    fig.suptitle(f"{attrs.get('scene_name', '')}: mean ± s.e. over {R} realisation(s)", fontsize=10)
-    fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return figure(store, path, status)
 
 
 # ------------------------------------------------------------------ VTK
