@@ -226,9 +226,14 @@ def test_unwritable_outputs_are_refused_before_any_compute(tmp_path, capsys, mon
 
 def test_run_prints_no_warp_banner_and_counts_point_solves(tmp_path):
     """The installed Warp's init banner, module-load lines and no-CUDA-driver notice stay out of the
-    output, in this process and in every dask worker; the progress bar counts point solves."""
+    output, in this process and in every dask worker; the progress bar counts point solves; Python
+    warnings (here: an inclusion too short to cross a segment) are one line each, no source lines."""
     scene = tiny_scene(tmp_path, realisations=2, angles=[0.0, 45.0])
+    scene.write_text(scene.read_text().replace("length_over_lc = 4.0", "length_over_lc = 1.0"))
     for extra in ([], ["--workers", "2"]):
         r = cli("run", scene, "--out", tmp_path / f"r{len(extra)}.zarr", *extra)
         assert "Warp" not in r.stdout + r.stderr, r.stdout + r.stderr
         assert "4/4" in r.stderr and "point" in r.stderr and "realisations:" not in r.stderr
+        warned = [line for line in r.stderr.splitlines() if "Warning" in line]  # (a worker's may follow the bar)
+        assert warned and all("warpfibre: " in line.split("Warning")[0] and "crosses" in line for line in warned)
+        assert "with_inclusion(" not in r.stderr  # the source line Python shows by default

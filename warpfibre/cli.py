@@ -1,8 +1,8 @@
 """The ``warpfibre`` command line.
 
-    warpfibre                                   # the built-in default scene: store, figure, table
+    warpfibre [--out STORE] [--workers N|gpu] ...  # the built-in default scene: store, figure, table
     warpfibre run SCENE.toml --out RESULTS.zarr [--resume] [--workers N|gpu] [--scheduler ADDR] [--overwrite]
-    warpfibre validate SCENE.toml
+    warpfibre validate SCENE.toml              # every key checked; DOFs, memory and time per solve estimated
     warpfibre show RESULTS.zarr [--figure FIG.png]
     warpfibre export RESULTS.zarr --realisation K [--point P] --vtk FILE.vtk [--scale F]
 
@@ -16,9 +16,11 @@ SCENE --out STORE --resume`` recomputes them).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import os
 import sys
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -165,7 +167,53 @@ def cmd_validate(args) -> int:
         print(f"warpfibre: warning: {n}", file=sys.stderr)
     print(f"{args.scene}: ok")
     print(scene.summary())
+    print(estimates_report(scene))
     return 0
+
+
+def estimates_report(scene) -> str:
+    """The DOFs, memory and time per solve of a scene's points on its device, as text (all estimates)."""
+    from .estimate import scene_estimates
+
+    e = scene_estimates(scene)
+    what = f"direct solve, {e.backend} factor" if e.method == "direct" else e.backend
+    lines = [f"estimated per solve on {e.device} ({what}: {e.why}) -- estimates from closed forms and the "
+             "timings in BENCHMARKS.md (warpfibre/estimate.py), not measurements:",
+             f"  {'points':>12}  {'network':>8}  {'nodes':>10}  {'DOF':>10}  {'memory':>9}  {'time':>9}"]
+    for label, rows in (("", e.points), ("base", e.base)):
+        for idx, est in rows:
+            pts = f"{idx[0]}" if len(idx) == 1 else f"{idx[0]}-{idx[-1]}" if idx == list(range(idx[0], idx[-1] + 1)) \
+                else f"{len(idx)} points"
+            pts = "base network" if label else pts
+            lines.append(f"  {pts:>12}  {est.network:>8}  {est.n_nodes:>10,}  {est.n_dof:>10,}  "
+                         f"{_bytes(est.memory_bytes):>9}  {_seconds(est.seconds):>9}")
+    lines.append(f"  basis: {e.points[0][1].basis}")
+    if e.serial_seconds is not None:
+        lines.append(f"  whole scene: {e.n_solves:,} solves in about {_seconds(e.serial_seconds, total=True)} in one "
+                     "process (--workers N: about N times less); solves under 0.1 s are dominated by fixed overheads "
+                     "the model leaves out")
+    return "\n".join(lines)
+
+
+def _seconds(t: float | None, total: bool = False) -> str:
+    if t is None:
+        return "?"
+    if t < 0.1 and not total:
+        return "< 0.1 s"
+    if t < 1:
+        return f"{t:.2g} s"
+    if t < 120:
+        return f"{t:.0f} s"
+    if t < 7200:
+        return f"{t / 60:.0f} min"
+    return f"{t / 3600:.1f} h"
+
+
+def _bytes(b: float) -> str:
+    for unit, f in (("GB", 1e9), ("MB", 1e6), ("kB", 1e3)):
+        if b >= f:
+            return f"{b / f:.3g} {unit}"
+    return f"{b:.0f} B"
 
 
 def _run(scene, out, args) -> int:
@@ -298,7 +346,8 @@ def cmd_default(args) -> int:
     check_writable(out, "--out", directory=True)
     check_writable(_default_figure(out), "figure")
     scene = default_scene()
-    print(scene.summary())
+    if not args.quiet:
+        print(scene.summary())
     rc = _run(scene, out, args)
     args.figure = None
     args.store = out
@@ -306,23 +355,50 @@ def cmd_default(args) -> int:
     return rc or rc_show
 
 
+_DESCRIPTION = """\
+2D fibre network mechanics: run, check and look at studies.
+
+Without a command, warpfibre runs the built-in default study (a theta_i sweep of
+a stiff inclusion in small Voronoi and Mikado networks; warpfibre/scene/default.toml)
+into warpfibre-default.zarr, then prints its table and writes its figure
+(warpfibre-default.png), as 'warpfibre run' and 'warpfibre show' would. The
+options below under "the default study" apply to it."""
+
+_EPILOG = """\
+examples:
+  warpfibre                                      the default study
+  warpfibre validate scene.toml                  check a scene; DOFs, memory, time per solve
+  warpfibre run scene.toml --out r.zarr --workers 2
+  warpfibre show r.zarr                          table and figure
+  warpfibre export r.zarr --realisation 0 --vtk r0.vtk
+
+exit status: 0 ok; 2 bad input (scene, option or path: nothing computed) or the store is locked;
+3 some points failed; 4 the store is damaged (missing or unreadable chunks).
+'warpfibre COMMAND --help' describes each command. Documentation: README.md, docs/store.md."""
+
+
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="warpfibre", description="2D fibre network mechanics: run, check and look at studies.")
-    sub = p.add_subparsers(dest="command")
+    from . import __version__
+
+    p = argparse.ArgumentParser(prog="warpfibre", description=_DESCRIPTION, epilog=_EPILOG,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--version", action="version", version=f"warpfibre {__version__}")
+    sub = p.add_subparsers(dest="command", title="commands", metavar="COMMAND")
 
     def run_opts(q, out_required):
-        q.add_argument("--out", required=out_required, help="results store (zarr folder)")
+        q.add_argument("--out", required=out_required,
+                       help="results store (zarr folder)" + ("" if out_required else f" (default: {DEFAULT_STORE})"))
         q.add_argument("--resume", action="store_true", help="continue an interrupted run (re-running does too)")
         q.add_argument("--overwrite", action="store_true",
                        help="replace a warpfibre store written by another scene (never anything else)")
         q.add_argument("--workers", default=None, help="N dask worker processes, or 'gpu' (one per GPU)")
         q.add_argument("--scheduler", default=None, help="address of an existing dask scheduler")
-        q.add_argument("--quiet", action="store_true", help="no progress bar")
+        q.add_argument("--quiet", action="store_true", help="no scene summary, no progress bar")
 
-    r = sub.add_parser("run", help="run a scene into a results store")
+    r = sub.add_parser("run", help="run a scene into a results store (resumable)")
     r.add_argument("scene")
     run_opts(r, True)
-    v = sub.add_parser("validate", help="check a scene without computing")
+    v = sub.add_parser("validate", help="check a scene without computing; estimate DOFs, memory and time per solve")
     v.add_argument("scene")
     s = sub.add_parser("show", help="summary table and the standard figure of a store")
     s.add_argument("store")
@@ -333,8 +409,24 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("--point", type=int, default=0)
     e.add_argument("--vtk", required=True, help="output .vtk file")
     e.add_argument("--scale", type=float, default=None, help="deformation factor, a finite number (default: max |u| = 5%% of W)")
-    run_opts(p, False)
+    run_opts(p.add_argument_group("the default study (warpfibre without a command)"), False)
     return p
+
+
+@contextlib.contextmanager
+def _one_line_warnings():
+    """Python warnings shown as 'warpfibre: <Category>: <message>', one line, above the progress bar."""
+    def show(message, category, filename, lineno, file=None, line=None):
+        from tqdm import tqdm
+
+        tqdm.write(f"warpfibre: {category.__name__}: {message}", file=sys.stderr)
+
+    old = warnings.showwarning
+    warnings.showwarning = show
+    try:
+        yield
+    finally:
+        warnings.showwarning = old
 
 
 def main(argv=None) -> int:
@@ -342,9 +434,10 @@ def main(argv=None) -> int:
     from .scene.scene import SceneError
 
     try:
-        if args.command is None:
-            return cmd_default(args)
-        return {"run": cmd_run, "validate": cmd_validate, "show": cmd_show, "export": cmd_export}[args.command](args)
+        with _one_line_warnings():
+            if args.command is None:
+                return cmd_default(args)
+            return {"run": cmd_run, "validate": cmd_validate, "show": cmd_show, "export": cmd_export}[args.command](args)
     except SceneError as e:
         print(f"warpfibre: {e}", file=sys.stderr)
         return 2

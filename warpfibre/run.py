@@ -558,14 +558,16 @@ def _cache_root() -> Path | None:
 
 class _WorkerSetupMixin:
     """dask WorkerPlugin: a private Warp kernel cache per worker (seeded from ``seed_cache``) and,
-    for ``workers='gpu'``, device ``cuda:<worker index>``."""
+    for ``workers='gpu'``, device ``cuda:<worker index>``; with ``one_line_warnings`` (workers this run
+    started), Python warnings are printed as one line each, without the source line."""
 
     name = "warpfibre-worker-setup"
 
-    def __init__(self, cache_dir: str, seed_cache: str | None, gpus: int = 0):
+    def __init__(self, cache_dir: str, seed_cache: str | None, gpus: int = 0, one_line_warnings: bool = False):
         self.cache_dir = cache_dir
         self.seed_cache = seed_cache
         self.gpus = gpus
+        self.one_line_warnings = one_line_warnings
 
     def setup(self, worker):
         wid = str(worker.name).replace("/", "_").replace(":", "_")
@@ -580,6 +582,13 @@ class _WorkerSetupMixin:
             except (TypeError, ValueError):  # named workers: a stable hash (str hash is salted per process)
                 index = zlib.crc32(str(worker.name).encode()) % self.gpus
             os.environ[DEVICE_ENV] = f"cuda:{index}"
+        if getattr(self, "one_line_warnings", False):
+            import warnings
+
+            def show(message, category, filename, lineno, file=None, line=None):
+                print(f"warpfibre: worker {worker.name}: {category.__name__}: {message}", file=sys.stderr, flush=True)
+
+            warnings.showwarning = show
 
 
 _worker_setup_class = None
@@ -747,7 +756,8 @@ def _run_dask(scene, store, todo, workers, scheduler, gpus, account, hooks=None,
     try:
         root = _cache_root()
         cache_dir = root / "workers" if root else Path.home() / ".cache" / "warpfibre" / "warp-workers"
-        client.register_plugin(__getattr__("WorkerSetup")(str(cache_dir), str(root) if root else None, gpus))
+        client.register_plugin(__getattr__("WorkerSetup")(str(cache_dir), str(root) if root else None, gpus,
+                                                          one_line_warnings=cluster is not None))
         if bar is not None:
             client.subscribe_topic(PROGRESS_TOPIC, bar.event)
         futures = [client.submit(solve_realisation, scene, str(store.path), k, pts, hooks or None, lock_token,
