@@ -184,7 +184,7 @@ def figure(store, status: np.ndarray | None = None):
     groups: dict[tuple, list[int]] = {}
     for i in range(P):
         groups.setdefault(tuple(_py(coords[k][i]) for k in others), []).append(i)
-    group_label = {key: ", ".join(value_label(k, v, names[k]) for k, v in zip(others, key)) for key in groups}
+    group_label = {key: _group_label(others, key, names) for key in groups}
     if xkey is not None:
         x_of = {key: np.asarray(coords[xkey][idx], dtype=np.float64) for key, idx in groups.items()}
         xlabel, xlog = parameter_label(xkey, names[xkey]), _spans_decades(coords[xkey])
@@ -200,7 +200,7 @@ def figure(store, status: np.ndarray | None = None):
         panels += [("delta_theta", key) for key in groups]
     ncols = min(3, len(panels))
     nrows = math.ceil(len(panels) / ncols)
-    fig = Figure(figsize=(4.4 * ncols, 3.6 * nrows + 0.6), layout="constrained")
+    fig = Figure(figsize=(4.4 * ncols, 3.6 * nrows + 0.3), layout="constrained")
     axes = fig.subplots(nrows, ncols, squeeze=False)
     energy_split = None
     if "energy_split" in _panels(store):
@@ -245,9 +245,7 @@ def figure(store, status: np.ndarray | None = None):
     for ax in list(axes.flat)[len(panels):]:
         ax.set_visible(False)
     if handles:  # below the panels, never on the data
-        entries = list(handles.values())
-        fig.legend([h for h, _ in entries], [t for _, t in entries], loc="outside lower center",
-                   ncols=min(len(entries), 4), fontsize=8, frameon=False)
+        _legend_below(fig, list(handles.values()))
     n = ok.sum(axis=1)
     over = f"{R} realisation(s)" if n.min() == n.max() == R else f"{n.min()}–{n.max()} of {R} realisations per point"
     fig.suptitle(f"{attrs.get('scene_name', '')}: mean ± standard error over {over}", fontsize=10)
@@ -257,6 +255,28 @@ def figure(store, status: np.ndarray | None = None):
 def _py(v):
     """A numpy scalar as the Python value (strings from zarr arrive as ``str`` already)."""
     return v.item() if hasattr(v, "item") else v
+
+
+def _legend_below(fig, entries: list[tuple]) -> None:
+    """A figure legend below the panels: as many columns (at most 4) as fit the figure's width, and the
+    figure made taller by the legend's height, so the panels keep their size."""
+    legend = None
+    for ncols in range(min(len(entries), 4), 0, -1):
+        legend = fig.legend([h for h, _ in entries], [t for _, t in entries], loc="outside lower center",
+                            ncols=ncols, fontsize=8, frameon=False)
+        fig.draw_without_rendering()
+        if ncols == 1 or legend.get_window_extent().width <= 0.98 * fig.bbox.width:
+            break
+        legend.remove()
+    fig.set_figheight(fig.get_figheight() + legend.get_window_extent().height / fig.dpi)
+
+
+def _group_label(keys: list[str], values: tuple, names: dict) -> str:
+    """Legend text of one group of points; a network section's parameters only where that kind is swept in."""
+    kind = dict(zip(keys, values)).get("network.kind")
+    shown = [(k, v) for k, v in zip(keys, values)
+             if kind is None or not k.startswith("network.") or k == "network.kind" or k.startswith(f"network.{kind}.")]
+    return ", ".join(value_label(k, v, names[k]) for k, v in shown)
 
 
 def _add(handles: dict, key: str, handle, label: str) -> None:
