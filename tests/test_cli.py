@@ -237,3 +237,11 @@ def test_run_prints_no_warp_banner_and_counts_point_solves(tmp_path):
         warned = [line for line in r.stderr.splitlines() if "Warning" in line]  # (a worker's may follow the bar)
         assert warned and all("warpfibre: " in line.split("Warning")[0] and "crosses" in line for line in warned)
         assert "with_inclusion(" not in r.stderr  # the source line Python shows by default
+
+
+def test_a_first_run_says_that_warp_compiles_its_kernels(tmp_path):
+    from warpfibre.cli import kernel_cache_note
+
+    assert "compiles" in kernel_cache_note(tmp_path / "empty") and str(tmp_path / "empty") in kernel_cache_note(tmp_path / "empty")
+    (tmp_path / "wp_warpfibre.kernels.beam_0123abc").mkdir()
+    assert kernel_cache_note(tmp_path) is None

@@ -221,10 +221,31 @@ def _run(scene, out, args) -> int:
 
     if args.resume and not Path(out).exists():
         print(f"warpfibre: --resume: {out} does not exist yet; starting a new run", file=sys.stderr)
+    if not args.quiet:
+        note = kernel_cache_note()
+        if note:
+            print(f"warpfibre: note: {note}", file=sys.stderr)
     summary = run_scene(scene, out, resume=True, overwrite=args.overwrite, workers=args.workers,
                         scheduler=args.scheduler, progress=not args.quiet)
     print(summary)
     return 0 if summary.failed_total == 0 else EXIT_FAILED
+
+
+def kernel_cache_note(cache_dir=None) -> str | None:
+    """A note for a run whose Warp kernel cache (``cache_dir``, default Warp's, for this Warp version) holds
+    no compiled warpfibre kernels: the first solves then wait minutes for the compiler, silently."""
+    if cache_dir is None:
+        import warp as wp
+
+        from .solve.operator import init_warp
+
+        init_warp()
+        cache_dir = wp.config.kernel_cache_dir
+    d = Path(cache_dir)
+    if d.is_dir() and any(d.glob("wp_warpfibre.kernels.beam_*")):
+        return None
+    return (f"Warp compiles warpfibre's kernels before the first solve (minutes, once per Warp version; "
+            f"cached in {d})")
 
 
 def cmd_run(args) -> int:
