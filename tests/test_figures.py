@@ -74,3 +74,14 @@ def test_angle_in_degrees_linear_groups_in_a_legend_off_the_data(tmp_path):
     box = legend.get_window_extent()
     assert not any(box.overlaps(a.get_window_extent()) for a in fig.axes if a.get_visible())
     assert standard_figure(st, tmp_path / "two.png").stat().st_size > 1000
+
+
+def test_a_store_with_nothing_finished_still_draws(tmp_path):
+    """A store just created (or whose points all failed): empty panels, log axes included, no error."""
+    from warpfibre.scene import load_scene
+    from warpfibre.store import ResultStore
+
+    st = ResultStore.prepare(tmp_path / "empty.zarr", load_scene(BASE))
+    fig = figure(st)
+    assert "no point finished yet" in fig._suptitle.get_text()
+    assert standard_figure(st, tmp_path / "empty.png").stat().st_size > 1000

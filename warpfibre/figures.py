@@ -115,6 +115,16 @@ def _log_ticks(axis, values) -> None:
         axis.set_minor_formatter(ticker.NullFormatter())
 
 
+def _log_limits(set_lim, values) -> None:
+    """Limits of a log axis from the values it shows (5 % of the span beyond each end), set even where no
+    data point is drawn yet (matplotlib cannot autoscale an empty log axis)."""
+    v = np.asarray(values, dtype=np.float64)
+    v = v[np.isfinite(v) & (v > 0)]
+    if v.size:
+        f = (v.max() / v.min()) ** 0.05 if v.max() > v.min() else 1.5
+        set_lim(v.min() / f, v.max() * f)
+
+
 def _spans_decades(values) -> bool:
     v = np.asarray(values, dtype=np.float64)
     v = v[np.isfinite(v)]
@@ -234,6 +244,7 @@ def figure(store, status: np.ndarray | None = None):
         if xlog:
             ax.set_xscale("log")
             _log_ticks(ax.xaxis, coords[xkey])
+            _log_limits(ax.set_xlim, coords[xkey])
         if xkey is None:
             long = max(len(t) for t in ticks) > 12
             ax.set_xticks(np.arange(P), ticks, rotation=30 if long else 0, ha="right" if long else "center",
@@ -247,8 +258,12 @@ def figure(store, status: np.ndarray | None = None):
     if handles:  # below the panels, never on the data
         _legend_below(fig, list(handles.values()))
     n = ok.sum(axis=1)
-    over = f"{R} realisation(s)" if n.min() == n.max() == R else f"{n.min()}–{n.max()} of {R} realisations per point"
-    fig.suptitle(f"{attrs.get('scene_name', '')}: mean ± standard error over {over}", fontsize=10)
+    if n.max() == 0:
+        title = "no point finished yet"
+    else:
+        over = f"{R} realisation(s)" if n.min() == n.max() == R else f"{n.min()}–{n.max()} of {R} realisations per point"
+        title = f"mean ± standard error over {over}"
+    fig.suptitle(f"{attrs.get('scene_name', '')}: {title}", fontsize=10)
     return fig
 
 
@@ -315,8 +330,11 @@ def _delta_theta_panel(fig, ax, store, ok, idx, xkey, coords, names, title) -> N
         fig.colorbar(ScalarMappable(norm=norm, cmap=cmap), ax=ax, label=parameter_label(xkey, names[xkey]))
     ax.set_xscale("log")
     _log_ticks(ax.xaxis, r)
-    ax.set_yscale("log", nonpositive="clip")
-    _log_ticks(ax.yaxis, dt[idx][ok[idx]])
+    _log_limits(ax.set_xlim, r)
+    finished = dt[idx][ok[idx]]
+    if np.any(np.isfinite(finished) & (finished > 0)):  # (nothing finished yet: linear, empty)
+        ax.set_yscale("log", nonpositive="clip")
+        _log_ticks(ax.yaxis, finished)
     ax.set_xlabel(r"$r/l_c$")
     ax.set_ylabel(_QUANTITIES["delta_theta"])
     if title:
