@@ -27,7 +27,7 @@ def test_run_show_export(tmp_path):
     scene = tiny_scene(tmp_path, realisations=2, angles=[0.0, 45.0])
     out = tmp_path / "res.zarr"
     r = cli("run", scene, "--out", out)
-    assert "4 ok, 0 failed" in r.stdout and "realisations" in r.stderr  # tqdm bar on stderr
+    assert "4 ok, 0 failed" in r.stdout and "point solves" in r.stderr  # tqdm bar on stderr
     ds = xr.open_zarr(out)
     assert ds.dH_over_H0.dims == ("point", "realisation") and np.isfinite(ds.dH_over_H0.values).all()
     r = cli("show", out, "--figure", tmp_path / "fig.png")
@@ -222,3 +222,26 @@ def test_unwritable_outputs_are_refused_before_any_compute(tmp_path, capsys, mon
     for bad in ("abc", "0"):
         assert main(["run", str(scene), "--out", str(tmp_path / f"w{bad}.zarr"), "--workers", bad, "--quiet"]) == 2
         assert "--workers" in capsys.readouterr().err and not (tmp_path / f"w{bad}.zarr").exists()
+
+
+def test_run_prints_no_warp_banner_and_counts_point_solves(tmp_path):
+    """The installed Warp's init banner, module-load lines and no-CUDA-driver notice stay out of the
+    output, in this process and in every dask worker; the progress bar counts point solves; Python
+    warnings (here: an inclusion too short to cross a segment) are one line each, no source lines."""
+    scene = tiny_scene(tmp_path, realisations=2, angles=[0.0, 45.0])
+    scene.write_text(scene.read_text().replace("length_over_lc = 4.0", "length_over_lc = 1.0"))
+    for extra in ([], ["--workers", "2"]):
+        r = cli("run", scene, "--out", tmp_path / f"r{len(extra)}.zarr", *extra)
+        assert "Warp" not in r.stdout + r.stderr, r.stdout + r.stderr
+        assert "4/4" in r.stderr and "point" in r.stderr and "realisations:" not in r.stderr
+        warned = [line for line in r.stderr.splitlines() if "Warning" in line]  # (a worker's may follow the bar)
+        assert warned and all("warpfibre: " in line.split("Warning")[0] and "crosses" in line for line in warned)
+        assert "with_inclusion(" not in r.stderr  # the source line Python shows by default
+
+
+def test_a_first_run_says_that_warp_compiles_its_kernels(tmp_path):
+    from warpfibre.cli import kernel_cache_note
+
+    assert "compiles" in kernel_cache_note(tmp_path / "empty") and str(tmp_path / "empty") in kernel_cache_note(tmp_path / "empty")
+    (tmp_path / "wp_warpfibre.kernels.beam_0123abc").mkdir()
+    assert kernel_cache_note(tmp_path) is None
