@@ -34,7 +34,7 @@ RESERVED_NAMES = frozenset({
     "n_inclusion_segments", "base_seconds", "energy", "energy_H0", "nonaffine_mean", "nonaffine_rms",
     "delta_theta", "delta_theta_counts",
     "point", "realisation", "seed", "family", "mode", "r_over_lc", "r_edges_over_lc", "r_bin", "r_edge",
-    "realisations", "analysis", "hooks",
+    "realisations", "analysis", "hooks", "revision",
     "kind", "path",
 })
 
