@@ -1,7 +1,14 @@
-"""Smoke test of the seed-paper studies: fig5 end to end at --scale tiny, resumed; fig1 (solve hooks) with overrides."""
+"""Smoke tests of the seed-paper studies (studies/paper/): every figure script at --scale tiny.
+
+Each script runs in-process on its tiny scene (seconds of solves) and must write its store (every solve
+finished), its analysis group, its figure (PNG and PDF) and a summary with finite headline numbers; each
+test also checks one property of the result that holds whatever the scale (paired base networks, the
+closed form of κ_c, growth with L_i, ...). fig5 is resumed from the command line, as a user would.
+"""
 
 from __future__ import annotations
 
+import importlib
 import json
 import math
 import os
@@ -13,7 +20,9 @@ import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-STUDIES = ROOT / "studies"
+STUDIES = ROOT / "studies" / "paper"
+FIGURES = ("fig1_energy_maps", "fig2_nonaffinity", "fig3_nonaffine_maps", "fig5_angle", "fig6_length",
+           "fig7_8_mu_sweep", "fig9_kappa_sweep")
 
 
 def _finite(x) -> bool:
@@ -24,64 +33,136 @@ def _finite(x) -> bool:
     return x is None or isinstance(x, str) or math.isfinite(x)
 
 
-def _study(script, *args, timeout=120):
-    env = dict(os.environ, MPLBACKEND="Agg", WARPFIBRE_STORE_SYNC="0")
-    proc = subprocess.run([sys.executable, str(STUDIES / script), *map(str, args)], cwd=ROOT, env=env,
-                          capture_output=True, text=True, timeout=timeout)
-    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
-    return proc
+@pytest.fixture
+def study(monkeypatch, tmp_path):
+    """Run ``studies/paper/<name>.py --scale tiny --out tmp_path [args]`` in-process; return (summary, out)."""
+    monkeypatch.syspath_prepend(str(STUDIES))
+    monkeypatch.setenv("WARPFIBRE_STORE_SYNC", "0")
+
+    def run(name, *args):
+        summary = importlib.import_module(name).main(["--scale", "tiny", "--out", str(tmp_path), "--quiet", *args])
+        for ext in ("png", "pdf"):
+            assert (tmp_path / f"{name}.{ext}").stat().st_size > 1000
+        written = json.loads((tmp_path / f"{name}_summary.json").read_text())
+        assert _finite(written), written
+        return summary, tmp_path
+
+    return run
 
 
-def test_fig5_angle_tiny_end_to_end(tmp_path):
-    proc = _study("fig5_angle.py", "--scale", "tiny", "--out", tmp_path, "--quiet")
-    assert "dH/H0 vs theta_i" in proc.stdout  # the printed table
-    for name in ("fig5_angle.png", "fig5_angle.pdf"):
-        assert (tmp_path / name).stat().st_size > 1000
+def _store(out, name):
+    from warpfibre.store import open_store
+
+    st = open_store(out / f"{name}.zarr")
+    assert (st.status() == 1).all()  # every (point, realisation) solved
+    return st
+
+
+def test_fig5_angle_tiny_end_to_end(study, capsys):
+    s, out = study("fig5_angle")
+    assert "dH/H0 vs theta_i" in capsys.readouterr().out  # the printed table
     import xarray as xr
 
-    ds = xr.open_zarr(tmp_path / "fig5_angle.zarr")
-    assert set(ds["status"].values.ravel()) == {1}  # every (point, realisation) solved
+    ds = xr.open_zarr(out / "fig5_angle.zarr")
+    assert set(ds["status"].values.ravel()) == {1}
     dh = ds["dH_over_H0"].values
     assert dh.shape == (10, 2) and np.all(np.isfinite(dh))
     assert np.all(ds["H"].values > ds["H0"].values)  # a stiff inclusion only adds energy
     assert np.all(np.isfinite(ds["l_c"].values)) and np.all(ds["l_c"].values > 0)
-    an = xr.open_zarr(tmp_path / "fig5_angle.zarr", group="analysis/fig5")
+    an = xr.open_zarr(out / "fig5_angle.zarr", group="analysis/fig5")
     assert np.all(np.isfinite(an["dH_over_H0_mean"].values))
-    summary = json.loads((tmp_path / "fig5_angle_summary.json").read_text())
-    s0 = summary["voronoi"]["dH_H0_pi4"]
+    s0 = s["voronoi"]["dH_H0_pi4"]
     for kind in ("voronoi", "mikado"):
-        s = summary[kind]
-        assert _finite(s["dH_H0_pi4"]) and s["dH_H0_pi4"] > 0
-        assert _finite(s["A_sin2"]) and _finite(s["beta"])
-    # re-running into the same folder resumes: nothing is solved again, the same numbers come out
-    again = _study("fig5_angle.py", "--scale", "tiny", "--out", tmp_path)
-    assert "0 point solves" in again.stdout and "20 already finished" in again.stdout
-    assert json.loads((tmp_path / "fig5_angle_summary.json").read_text())["voronoi"]["dH_H0_pi4"] == s0
+        assert s[kind]["dH_H0_pi4"] > 0 and _finite(s[kind]["A_sin2"]) and _finite(s[kind]["beta"])
+    # the command line, re-run into the same folder, resumes: nothing is solved again, the same numbers come out
+    env = dict(os.environ, MPLBACKEND="Agg", WARPFIBRE_STORE_SYNC="0")
+    proc = subprocess.run([sys.executable, str(STUDIES / "fig5_angle.py"), "--scale", "tiny", "--out", str(out)],
+                          cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    assert "0 point solves" in proc.stdout and "20 already finished" in proc.stdout
+    assert json.loads((out / "fig5_angle_summary.json").read_text())["voronoi"]["dH_H0_pi4"] == s0
 
 
-def test_fig1_maps_from_solve_hooks_with_overrides(tmp_path):
-    _study("fig1_energy_maps.py", "--scale", "small", "--realisations", "1", "--out", tmp_path, "--quiet")
-    from warpfibre.store import open_store
-
-    st = open_store(tmp_path / "fig1_energy_maps.zarr")
+def test_fig1_maps_from_solve_hooks_with_overrides(study):
+    s, out = study("fig1_energy_maps", "--realisations", "1")
+    st = _store(out, "fig1_energy_maps")
     assert st.attrs["scene_overrides"] == {"ensemble.realisations": 1} and st.scene.n_realisations == 1
-    assert (st.status() == 1).all() and set(st.hook_results("energy_maps")) == {(0, 0), (0, 1)}
+    assert set(st.hook_results("energy_maps")) == {(0, 0), (0, 1)}
     assert not st.point_fields(0, 0).get("segment_energy")  # maps reduced in memory, no per-segment field stored
     assert st.analyses() == {"maps": True}
     maps = st.analysis("maps")
-    tot = maps["voronoi_total_total"].values
-    assert 0.5 < tot.sum() <= 1.0 + 1e-9 and maps["voronoi_total_counts"].values.sum() > 1000
-    s = json.loads((tmp_path / "fig1_energy_maps_summary.json").read_text())
-    assert s["voronoi"]["total_tips"][0] > 1.0 > s["voronoi"]["total_body"][0]
+    for kind in ("voronoi", "mikado"):
+        tot = maps[f"{kind}_total_total"].values  # base-energy fraction per bin: a part of the whole
+        assert 0.5 < tot.sum() <= 1.0 + 1e-9 and maps[f"{kind}_total_counts"].values.sum() > 100
+        assert s[kind]["total_tips"][0] > 0 and s[kind]["total_body"][0] > 0
+    assert s["voronoi"]["total_tips"][0] > 1.0 > s["voronoi"]["total_body"][0]  # energy at the tips, not the body
 
 
-def test_every_study_has_small_and_paper_scenes():
+def test_fig2_nonaffinity(study):
+    s, out = study("fig2_nonaffinity")
+    st = _store(out, "fig2_nonaffinity")
+    curves = st.analysis("curves")
+    assert np.all(np.isfinite(curves["Gamma_mean"].values)) and np.all(curves["Gamma_mean"].values > 0)
+    assert len(s["points"]) == 4 and all(0 < p["G_over_Gaff"][0] < 1 for p in s["points"])  # below the affine bound
+    assert s["ratio_2L_most_nonaffine"] > 1  # Mikado rotates more nonaffinely than Voronoi at r = 2L
+
+
+def test_fig3_nonaffine_maps(study):
+    s, out = study("fig3_nonaffine_maps")
+    st = _store(out, "fig3_nonaffine_maps")
+    assert st.analyses() == {"maps": True}
+    for kind in ("voronoi", "mikado"):
+        assert s[kind]["angle_deg"] == [0.0, 45.0]
+        assert all(m > 0 for m, _ in s[kind]["near_mean"])
+        # each composite is paired with its own base network: the no-inclusion value is the same at every angle
+        base = [m for m, _ in s[kind]["near_mean_base"]]
+        assert base[0] > 0 and base[0] == base[1]
+
+
+def test_fig6_length(study):
+    s, out = study("fig6_length")
+    for kind in ("voronoi", "mikado"):
+        _store(out, f"fig6_length_{kind}")
+        m = np.asarray(s[kind]["mean"])
+        assert np.all(np.diff(m) > 0)  # a longer inclusion adds more energy
+        fit = s[kind]["fits"]["all" if kind == "voronoi" else "short"]
+        assert fit["n_points"] == 3 and fit["exponent"] > 0
+
+
+def test_fig7_8_mu_sweep(study):
+    s, out = study("fig7_8_mu_sweep")
+    _store(out, "fig7_8_mu_sweep")
+    assert [d["kind"] for d in s["sets"]] == ["voronoi", "voronoi", "mikado", "mikado"]
+    for d in s["sets"]:
+        assert len(d["mean"]) == 4 and d["mu_c_over_mu"] > 0
+        assert d["plateau"] >= d["floor"] > 0  # a stiffer inclusion never lowers the energy
+    assert math.isfinite(s["collapse_quality_voronoi"]) and math.isfinite(s["collapse_quality_mikado"])
+
+
+def test_fig9_kappa_sweep(study):
+    s, out = study("fig9_kappa_sweep")
+    _store(out, "fig9_kappa_sweep")
+    mik = [d for d in s["sets"] if d["kind"] == "mikado"]
+    vor = [d for d in s["sets"] if d["kind"] == "voronoi"]
+    assert len(mik) == 2 and len(vor) == 1 and vor[0]["variation"] >= 0
+    for d in mik:
+        assert d["kappa_c_over_kappa"] == pytest.approx(d["L_over_lc"] ** 3, rel=1e-12)  # κ_c = κ (L/l_c)³
+        assert np.all(np.diff(d["dH_over_H0"]) > 0)  # a bending-stiffer inclusion adds energy
+    assert math.isfinite(s["collapse_quality_mikado"])
+
+
+def test_every_study_has_tiny_small_and_paper_scenes():
     from warpfibre.scene import load_scene
 
     scenes = sorted((STUDIES / "scenes").glob("*.toml"))
     names = {p.stem for p in scenes}
-    for study in ("fig1_energy_maps", "fig2_nonaffinity", "fig3_nonaffine_maps", "fig5_angle", "fig5_angle_wconv",
-                  "fig6_length_voronoi", "fig6_length_mikado", "fig7_8_mu_sweep", "fig9_kappa_sweep"):
+    for fig in FIGURES:
+        assert (STUDIES / f"{fig}.py").is_file()
+    for study in ("fig1_energy_maps", "fig2_nonaffinity", "fig3_nonaffine_maps", "fig5_angle", "fig6_length_voronoi",
+                  "fig6_length_mikado", "fig7_8_mu_sweep", "fig9_kappa_sweep"):
+        for scale in ("tiny", "small", "paper"):
+            assert f"{study}_{scale}" in names
+    for study in ("fig5_angle_wconv",):
         for scale in ("small", "paper"):
             assert f"{study}_{scale}" in names
     for p in scenes:  # every scene validates (no compute)

@@ -166,7 +166,7 @@ def test_open_store_path_errors(tmp_path):
 
 
 # ------------------------------------------------------------ 4. the stored scene round-trips
-SCENES = sorted([*(ROOT / "examples").glob("*.toml"), *(ROOT / "studies" / "scenes").glob("*.toml")])
+SCENES = sorted([*(ROOT / "examples").glob("*.toml"), *(ROOT / "studies" / "paper" / "scenes").glob("*.toml")])
 
 
 @pytest.mark.parametrize("path", [*SCENES, "default"], ids=lambda p: getattr(p, "name", p))

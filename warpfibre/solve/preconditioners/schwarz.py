@@ -35,7 +35,7 @@ z = Σ_i R_iᵀ K_i⁻¹ R_i r + Φ (ΦᵀKΦ)⁻¹ Φᵀ r (symmetric, positive
 Setup and apply run on the host in float64; on CUDA every apply copies r to
 the host and z back (see docs/solver.md for what that costs).
 
-Measured (studies/bench_coarse_space.py, AMD EPYC, one thread, rtol 1e-8,
+Measured (studies/bench/bench_coarse_space.py, AMD EPYC, one thread, rtol 1e-8,
 default boxes/overlap): Mikado L/l_c = 43.5, l_b/l_c = 1e-4, κ_i/κ = 1e13 needs
 584 / 775 PCG iterations with ``gdsw`` at 20.7k / 68k DOF and 43 / 52 with
 ``geneo`` (coarse space 5-6 % of the DOFs, Φ dense on each patch: apply ≈ 2×

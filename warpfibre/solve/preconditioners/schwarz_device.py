@@ -34,7 +34,7 @@ is on the device. Measured on one H200 at 300k DOF: 2.7 ms per apply, 1.4×
 its bandwidth floor (BENCHMARKS.md).
 
 Default boxes of 300 DOF with an overlap of 3 l_c (host ``schwarz``: 1,300 / 4.5):
-on a GPU the apply is bandwidth-bound, and studies/bench_patch_tradeoff.py
+on a GPU the apply is bandwidth-bound, and studies/bench/bench_patch_tradeoff.py
 measured iterations × bytes per iteration lowest there (93 iterations at 48k DOF
 vs 77 with overlap 4.5, but 0.63 vs 1.16 GB of float64 patch factors). With a
 GenEO coarse space (Mikado) the defaults are 1,300 / 4.5: at 293k DOF they give

@@ -6,7 +6,7 @@ inclusion (unrotated, positions in units of the measured l_c). Headline
 numbers: the base energy per unit fibre length near the inclusion tips and
 along its body, relative to the far field (> 0.35 L_i from the inclusion).
 
-    python studies/fig1_energy_maps.py --scale small --out results/fig1
+    python studies/paper/fig1_energy_maps.py --scale small --out results/fig1
 """
 
 from __future__ import annotations

@@ -5,7 +5,7 @@ realisation; curves are realisation means ± s.e.m. Headline numbers: Γ at the
 segment scale (r ≈ l_c) and at r = 2L (an inclusion twice the Mikado fibre
 length), Mikado / Voronoi ratio, with G/G_aff of each network.
 
-    python studies/fig2_nonaffinity.py --scale small --out results/fig2
+    python studies/paper/fig2_nonaffinity.py --scale small --out results/fig2
 """
 
 from __future__ import annotations

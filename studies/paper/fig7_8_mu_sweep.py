@@ -6,7 +6,7 @@ rise plateau/floor of δH/H0 per set (seed: ≈100× Voronoi, ≈10× Mikado), t
 μ_i/μ_c at which half of the rise is reached, and the collapse quality
 (mean relative spread of the rescaled curves, log-interpolated; 0 = perfect).
 
-    python studies/fig7_8_mu_sweep.py --scale small --out results/fig7_8
+    python studies/paper/fig7_8_mu_sweep.py --scale small --out results/fig7_8
 """
 
 from __future__ import annotations

@@ -1,10 +1,10 @@
 """Seed Fig. 5: dH/H0 vs inclusion angle theta_i; Voronoi ~ sin^2 2θ, Mikado ~ sin^2 2θ + β sin^4 θ.
 
 Also the W-convergence check of dH/H0 at θ = π/4 (Voronoi, the seed states no W)
-except at --scale tiny. Scenes: studies/scenes/fig5_angle_<scale>.toml and
+except at --scale tiny. Scenes: studies/paper/scenes/fig5_angle_<scale>.toml and
 fig5_angle_wconv_<scale>.toml.
 
-    python studies/fig5_angle.py --scale small --out results/fig5
+    python studies/paper/fig5_angle.py --scale small --out results/fig5
 """
 
 from __future__ import annotations

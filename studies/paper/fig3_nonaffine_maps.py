@@ -6,7 +6,7 @@ inclusion tips relative to the far field, and the mean nonaffinity within
 0.6 L_i of the inclusion centre, with and without the inclusion (same base
 network).
 
-    python studies/fig3_nonaffine_maps.py --scale small --out results/fig3
+    python studies/paper/fig3_nonaffine_maps.py --scale small --out results/fig3
 """
 
 from __future__ import annotations

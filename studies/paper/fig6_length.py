@@ -5,7 +5,7 @@ a long-inclusion window (seed: 1.07 for L_i ~ L, 1.57 for L_i/l_c > 150); the
 windows used are printed. Scenes: fig6_length_voronoi_<scale>.toml and
 fig6_length_mikado_<scale>.toml.
 
-    python studies/fig6_length.py --scale small --out results/fig6
+    python studies/paper/fig6_length.py --scale small --out results/fig6
 """
 
 from __future__ import annotations

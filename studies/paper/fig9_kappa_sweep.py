@@ -5,7 +5,7 @@ Headline numbers: the κ_i^b exponent of the rise (δH − δH(κ_i→0)) fitted
 it lies between 5 % and 70 % of the full rise (seed: 1/3), the collapse
 quality, and the Voronoi (max − min)/mean of δH/H0 over the sweep.
 
-    python studies/fig9_kappa_sweep.py --scale small --out results/fig9
+    python studies/paper/fig9_kappa_sweep.py --scale small --out results/fig9
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Shared plumbing of the seed-paper studies: scene -> package runner (+ hooks) -> analysis -> figure.
 
-Every study script is ``python studies/figN_*.py --scale tiny|small|paper --out DIR``.
-It loads ``studies/scenes/<study>_<scale>.toml`` (a normal warpfibre scene)
+Every study script is ``python studies/paper/figN_*.py --scale tiny|small|paper --out DIR``.
+It loads ``studies/paper/scenes/<study>_<scale>.toml`` (a normal warpfibre scene)
 with the command-line overrides applied (:meth:`warpfibre.scene.Scene.with_overrides`),
 runs it with :func:`warpfibre.run.run_scene` into ``DIR/<study>.zarr``
 (resumable: re-running into the same DIR skips finished realisations), with
@@ -21,12 +21,13 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import platform
 import sys
 from pathlib import Path
 
 import numpy as np
 from warpfibre.checks import jsonable as _jsonable
-from _bench import cpu_model  # noqa: F401  (re-exported for the study scripts)
 
 HERE = Path(__file__).resolve().parent
 SCENES = HERE / "scenes"
@@ -35,11 +36,11 @@ SCALES = ("tiny", "small", "paper")
 
 # ------------------------------------------------------------------ CLI
 def parse_args(study: str, description: str, argv=None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(prog=f"studies/{study}.py", description=description)
+    p = argparse.ArgumentParser(prog=f"studies/paper/{study}.py", description=description)
     p.add_argument("--scale", choices=SCALES, default="small",
                    help="tiny: seconds (smoke test); small: minutes on a CPU; paper: MODEL.md §4 sizes (GPU)")
     p.add_argument("--out", default=f"results/{study}", help="output folder (store + figures)")
-    p.add_argument("--scene", default=None, help="scene TOML to use instead of studies/scenes/<study>_<scale>.toml")
+    p.add_argument("--scene", default=None, help="scene TOML to use instead of studies/paper/scenes/<study>_<scale>.toml")
     p.add_argument("--device", default=None, help="override solver.device of the scene (cpu, cuda, cuda:N)")
     p.add_argument("--realisations", type=int, default=None, help="override ensemble.realisations")
     p.add_argument("--solver-option", action="append", default=[], metavar="KEY=VALUE",
@@ -111,6 +112,18 @@ def run(scene, args, hooks=None, store_name: str | None = None):
             raise SystemExit(f"error: {msg} (some sweep points have no finished realisation)")
         print(f"warning: {msg}", file=sys.stderr)
     return st, st.dataset(), summary
+
+
+def cpu_model() -> str:
+    """The CPU's model name and core count (the same as studies/bench/_bench.py; the studies do not import the
+    benchmarks)."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip() + f" ({os.cpu_count()} cores)"
+    except OSError:
+        pass
+    return (platform.processor() or platform.machine()) + f" ({os.cpu_count()} cores)"
 
 
 def device_name(device: str) -> str:
