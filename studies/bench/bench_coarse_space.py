@@ -1,13 +1,13 @@
 """Host Schwarz coarse spaces (``gdsw`` vs ``geneo`` …) on Voronoi and Mikado composites: iterations, setup, Π (not a test).
 
-    OMP_NUM_THREADS=1 python studies/bench_coarse_space.py --out out/bench_coarse_space
-    python studies/bench_coarse_space.py --cases mikado --variants gdsw,geneo --out DIR
+    OMP_NUM_THREADS=1 python studies/bench/bench_coarse_space.py --out out/bench_coarse_space
+    python studies/bench/bench_coarse_space.py --cases mikado --variants gdsw,geneo --out DIR
 
-Cases (the parameters of studies/bench_gpu_schwarz.py, ``build_case``):
+Cases (the named cases of _cases.py, small versions):
 ``voronoi`` 2000 seeds (≈ 12k DOF), l_b/l_c = 1e-3, κ_i/κ = 1e11; ``mikado``
 L/l_c = 43.5, W = 2.2 L (≈ 20.7k DOF) and ``mikado68`` W = 4 L (≈ 68k DOF),
 l_b/l_c = 1e-4, κ_i/κ = 1e13; inclusion L_i = min(170|180 l_c, 0.45 W),
-μ_i/μ = 1e3. For each case the CHOLMOD/SuperLU direct solve is the Π
+μ_i/μ = 1e3. For each case the refined direct solve of _referee.py is the Π
 referee; for each variant (host ``schwarz`` with default boxes/overlap and
 the variant's coarse options): setup seconds (patches / coarse, of which the
 GenEO eigensolves), coarse size and Φ nnz, apply time (median of
@@ -27,6 +27,8 @@ from pathlib import Path
 import numpy as np
 
 from _bench import cpu_model, fmt, median_time, record_variant, run_cases
+from _cases import build_case
+from _referee import energy_gap, model_referee
 
 GAMMA = 1e-5
 ALL_VARIANTS = {
@@ -44,33 +46,18 @@ def log(*a):
 
 
 def build(name: str):
-    """(model, info) of a case; ``voronoi`` / ``mikado`` are bench_gpu_schwarz.build_case(small=True)."""
-    from bench_gpu_schwarz import build_case
-
+    """(model, info) of a case: ``voronoi`` / ``mikado`` are the small named cases of _cases.py, ``mikado68``
+    the named Mikado case at W = 4 L."""
     if name in ("voronoi", "mikado"):
         return build_case(name, small=True)
     if name != "mikado68":
         raise SystemExit(f"--cases: unknown case {name!r} ({CASES})")
-    from warpfibre.geometry import mikado, n_fibres_for, network_stats
-    from warpfibre.model import build_model
-
-    t = time.perf_counter()
-    base = mikado(n_fibres_for(43.5, 4.0), length=1.0, width=4.0, seed=1)
-    lc = network_stats(base).l_c
-    lbr, k_ratio, li = 1e-4, 1e13, min(180.0 * lc, 0.45 * base.width)
-    mu, mu_i = 1.0, 1e3
-    kappa = mu * (lbr * lc) ** 2
-    comp = base.with_inclusion(length=li, angle=np.pi / 4, mu=mu_i, kappa=k_ratio * kappa)
-    model = build_model(comp, mu, kappa)
-    info = dict(case=name, n_dof=model.n_dof, n_segments=model.n_segments, l_c=lc, W_over_lc=base.width / lc,
-                L_i_over_lc=li / lc, kappa_i_over_kappa=k_ratio, mu_i_over_mu=mu_i, lb_over_lc=lbr,
-                build_seconds=time.perf_counter() - t)
+    model, info = build_case("mikado", small=False, size=4.0)
+    info["case"] = name
     return model, info
 
 
 def run_variant(label, opts, op, k, f, pi_d, n_apply):
-    from bench_gpu_schwarz import potential
-
     from warpfibre.solve.pcg import solve_pcg
     from warpfibre.solve.preconditioners import build_preconditioner
 
@@ -90,15 +77,12 @@ def run_variant(label, opts, op, k, f, pi_d, n_apply):
     rec["solve_seconds"] = time.perf_counter() - t
     rec["iterations"] = info["iterations"]
     rec["per_iteration_ms"] = 1e3 * rec["solve_seconds"] / max(1, info["iterations"])
-    pi = potential(k, f, w)
-    rec["pi_gap_rel_abs_pi"] = (pi - pi_d) / abs(pi_d)
+    rec["pi_gap_rel_abs_pi"] = energy_gap(k, f, w, pi_d) / abs(float(pi_d))
     rec["setup_plus_solve_seconds"] = rec["setup_seconds"] + rec["solve_seconds"]
     return rec
 
 
 def run_case(name, args, results, write):
-    from bench_gpu_schwarz import direct_reference
-
     from warpfibre.solve.direct import assemble_load, assemble_stiffness
     from warpfibre.solve.operator import StiffnessOperator
 
@@ -109,7 +93,9 @@ def run_case(name, args, results, write):
     ke = op.element_matrices()
     k = assemble_stiffness(model, ke).tocsr()
     f = assemble_load(model, ke, GAMMA)
-    _, pi_d = direct_reference(k, f, rec, model.dof_coordinates())
+    ref = model_referee(model, ke, k, f, GAMMA)
+    rec["direct"] = ref.record()
+    pi_d = ref.pi
     log(f"[{name}] direct {rec['direct']}")
     rec["variants"] = []
     write()

@@ -6,7 +6,7 @@ Times (median of 3 runs):
 * inserting an inclusion of L_i = 180 l_c at pi/4 into that Mikado network;
 * cutting the Mikado network at the walls.
 
-Run: ``python studies/bench_geometry.py``
+Run: ``python studies/bench/bench_geometry.py``
 """
 
 from __future__ import annotations

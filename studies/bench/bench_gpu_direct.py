@@ -1,16 +1,16 @@
 """The direct-solve engine on one GPU: cuDSS factor + Warp-K·u CG, against host factors (not a test).
 
-    python studies/bench_gpu_direct.py --device cuda:0 --out DIR              # paper-scale Voronoi + Mikado
-    python studies/bench_gpu_direct.py --device cpu --small --out DIR         # quick CPU check of the script
+    python studies/bench/bench_gpu_direct.py --device cuda:0 --out DIR              # paper-scale Voronoi + Mikado
+    python studies/bench/bench_gpu_direct.py --device cpu --small --out DIR         # quick CPU check of the script
 
-Cases: ``build_composite`` of studies/bench_gpu_schwarz.py (Voronoi 5·10⁴ seeds, μ_i/μ = 1e3, κ_i/κ = 1e11;
+Cases: the named cases of _cases.py (Voronoi 5·10⁴ seeds, μ_i/μ = 1e3, κ_i/κ = 1e11;
 Mikado W = 8.3 L, κ_i/κ = 1e13; inclusion at π/4). For each case and each variant of the factor
 (cuDSS float64, cuDSS float32, host CHOLMOD/SuperLU; the CG on the bench device in every case) the phases of a *fresh* solve are timed
 separately — pattern (CSR pattern + gather map, built on the device), assembly (element matrices
 + gather), analysis (cuDSS reordering + symbolic), numeric factorisation, CG solve, response
 (energies) — then two *sweep steps* (μ_i ×2 on the same pattern: re-factor, and reuse of the
-stale factor). Every energy is compared with an extended-precision referee: the host SuperLU
-solve refined with np.longdouble residuals until Π stops changing. ``--curve`` adds the fresh
+stale factor). Every energy is compared with the extended-precision referee of _referee.py: the
+host SuperLU solve refined on np.longdouble residuals until Π stops changing. ``--curve`` adds the fresh
 cuDSS solve against DOF count (Voronoi, 1e4 … 3e6 DOF). Median of ``--repeat`` runs for the
 fresh and sweep rows; the first (cold: kernel load, cuDSS handle) is reported apart. Results are
 written after every row to DIR/bench_gpu_direct.json and .md.
@@ -28,35 +28,14 @@ from pathlib import Path
 import numpy as np
 
 from _bench import cpu_model, fmt
-from bench_gpu_schwarz import build_composite
+from _cases import build_composite
+from _referee import energy_gap, model_referee
 
 GAMMA = 1e-5
 
 
 def log(*a):
     print(*a, flush=True)
-
-
-def referee(k, f, coords):
-    """(Π*, x*) of the float64-assembled K: SuperLU-ND, refined with longdouble residuals (≤ 8 steps)."""
-    from warpfibre.solve.direct import factorize
-
-    fac = factorize(k.tocsc(), "superlu", coords=coords)
-    kl, fl = k.astype(np.longdouble), f.astype(np.longdouble)
-    x = fac.solve(f).astype(np.longdouble)
-    pis = []
-    for _ in range(8):
-        r = fl - kl @ x
-        pis.append(0.5 * float(x @ (kl @ x)) - float(fl @ x))
-        if len(pis) > 1 and abs(pis[-1] - pis[-2]) <= 1e-17 * abs(pis[-1]):
-            break
-        x = x + fac.solve(np.asarray(r, dtype=np.float64)).astype(np.longdouble)
-    return pis[-1], x, pis
-
-
-def potential_ld(kl, fl, w) -> float:
-    w = np.asarray(w, dtype=np.longdouble)
-    return float(0.5 * (w @ (kl @ w)) - fl @ w)
 
 
 def sync(device):
@@ -127,11 +106,13 @@ def run_case(name, args, results, write):
     k = assemble_stiffness(model, ke).tocsr()
     f = assemble_load(model, ke, GAMMA)
     t = time.perf_counter()
-    pi_ref, x_ref, pis = referee(k, f, model.dof_coordinates())
-    kl, fl = k.astype(np.longdouble), f.astype(np.longdouble)
-    H_ref = float(op_cpu.response(op_cpu.asarray(np.asarray(x_ref, dtype=np.float64)), GAMMA)[1].sum())
-    rec["referee"] = dict(pi=pi_ref, H=H_ref, refinement_pis=pis, seconds=time.perf_counter() - t)
-    log(f"[{name}] referee Π={pi_ref:.15g} H={H_ref:.15g} ({len(pis)} steps, {rec['referee']['seconds']:.1f} s)")
+    ref = model_referee(model, ke, k, f, GAMMA, method="superlu")
+    pi_ref, x_ref = ref.pi, ref.x
+    kl = k.astype(np.longdouble)
+    H_ref = float(op_cpu.response(op_cpu.asarray(x_ref), GAMMA)[1].sum())
+    rec["referee"] = dict(pi=float(pi_ref), H=H_ref, refine_steps=ref.refine_steps, refine_stop=ref.refine_stop,
+                          residual_history=ref.residual_history, seconds=time.perf_counter() - t)
+    log(f"[{name}] referee Π={pi_ref:.15g} H={H_ref:.15g} ({ref.refine_steps} steps, {rec['referee']['seconds']:.1f} s)")
     write()
     variants = [("cudss-float64", "cudss", "float64"), ("cudss-float32", "cudss", "float32")]
     if not args.device.startswith("cuda"):
@@ -148,8 +129,7 @@ def run_case(name, args, results, write):
             cold, warm = rows[0], rows[1:] or rows
             med = {k_: (float(np.median([r[k_] for r in warm])) if isinstance(warm[0][k_], float) else warm[0][k_])
                    for k_ in warm[0]}
-            pi_w = potential_ld(kl, fl, w)
-            med.update(variant=label, cold_total_s=cold["total_s"], pi_gap_over_H=(pi_w - pi_ref) / H_ref,
+            med.update(variant=label, cold_total_s=cold["total_s"], pi_gap_over_H=energy_gap(kl, f, w, pi_ref) / H_ref,
                        H_rel_err=(H - H_ref) / H_ref)
             rec["variants"].append(med)
             log(f"[{name}] {label}: " + json.dumps(med, default=str))
@@ -161,13 +141,13 @@ def run_case(name, args, results, write):
                 ke2 = op2c.element_matrices()
                 k2 = assemble_stiffness(model2, ke2).tocsr()
                 f2 = assemble_load(model2, ke2, GAMMA)
-                pi2, x2, _ = referee(k2, f2, model2.dof_coordinates())
-                H2 = float(op2c.response(op2c.asarray(np.asarray(x2, dtype=np.float64)), GAMMA)[1].sum())
-                nxt = (model2, pi2, H2, k2.astype(np.longdouble), f2.astype(np.longdouble))
-            model2, pi2, H2, k2l, f2l = nxt
+                ref2 = model_referee(model2, ke2, k2, f2, GAMMA, method="superlu")
+                H2 = float(op2c.response(op2c.asarray(ref2.x), GAMMA)[1].sum())
+                nxt = (model2, ref2.pi, H2, k2.astype(np.longdouble), f2)
+            model2, pi2, H2, k2l, f2 = nxt
             for srow in sweep_steps(model2, args.device, method, precision, cache):
                 wv = srow.pop("w")
-                srow.update(variant=label, pi_gap_over_H=(potential_ld(k2l, f2l, wv) - pi2) / H2,
+                srow.update(variant=label, pi_gap_over_H=energy_gap(k2l, f2, wv, pi2) / H2,
                             H_rel_err=(srow.pop("H") - H2) / H2)
                 rec["sweep"].append(srow)
                 log(f"[{name}] {label} sweep: " + json.dumps(srow, default=str))

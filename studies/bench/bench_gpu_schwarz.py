@@ -1,14 +1,15 @@
 """Device two-level Schwarz (``schwarz_device``) at paper scale: setup, apply, PCG, vs direct (not a test).
 
-    python studies/bench_gpu_schwarz.py --device cuda:0 --out bench_gpu_schwarz      # H100: both cases
-    python studies/bench_gpu_schwarz.py --device cuda:0 --cases voronoi --out DIR
-    python studies/bench_gpu_schwarz.py --small --device cpu --out DIR               # quick CPU check
+    python studies/bench/bench_gpu_schwarz.py --device cuda:0 --out bench_gpu_schwarz      # H100: both cases
+    python studies/bench/bench_gpu_schwarz.py --device cuda:0 --cases voronoi --out DIR
+    python studies/bench/bench_gpu_schwarz.py --small --device cpu --out DIR               # quick CPU check
 
-Cases (as studies/gpu_probe.py): Voronoi 5·10⁴ seeds, width 1, l_b/l_c = 1e-3,
+Cases: the named cases of _cases.py — Voronoi 5·10⁴ seeds, width 1, l_b/l_c = 1e-3,
 inclusion L_i = min(170 l_c, 0.45 W), μ_i/μ = 1e3, κ_i/κ = 1e11; Mikado
-L/l_c = 43.5, W = 8.3 L, l_b/l_c = 1e-4, L_i = 180 l_c, μ_i/μ = 1e3, κ_i/κ = 1e13.
+L/l_c = 43.5, W = 8.3 L, l_b/l_c = 1e-4, L_i = min(180 l_c, 0.45 W), μ_i/μ = 1e3, κ_i/κ = 1e13.
 For each case: the direct solve on this machine's CPU (CHOLMOD if installed,
-else SuperLU; factor + solve timed; the Π referee), then for each variant
+else SuperLU; factor + one solve timed), refined into the Π referee of
+_referee.py, then for each variant
 (box DOF target, overlap; float64 and float32 patch inverses, the float32 one
 cast from the same setup) the host setup seconds (split), the patch-inverse
 bytes, the apply time (median of 50, synchronised) against the bandwidth
@@ -31,6 +32,8 @@ from pathlib import Path
 import numpy as np
 
 from _bench import cpu_model, fmt, median_time, record_variant, run_cases
+from _cases import build_case
+from _referee import energy_gap, model_referee
 
 GAMMA = 1e-5
 # (label, options) of the schwarz_device variants; the memory/bandwidth knob is the patch size
@@ -62,7 +65,7 @@ ALL_VARIANTS = {
     "geneo-box1000-ov3": {"target_dofs": 1000, "overlap": 3.0, "coarse": "geneo", "coarse_dense_max": 24000},
     "geneo-box300-ov3": {"target_dofs": 300, "overlap": 3.0, "coarse": "geneo", "coarse_dense_max": 24000},
 }
-# default at paper scale (time budget): the best iterations × bytes of studies/bench_patch_tradeoff.py
+# default at paper scale (time budget): the best iterations × bytes of studies/bench/bench_patch_tradeoff.py
 VARIANTS = [(v, ALL_VARIANTS[v]) for v in ("box300-ov3", "box600-ov3")]
 SMALL_VARIANTS = [
     ("box150-ov2", {"target_dofs": 150, "overlap": 2.0}),
@@ -72,70 +75,6 @@ SMALL_VARIANTS = [
 
 def log(*a):
     print(*a, flush=True)
-
-
-def build_composite(name: str, small: bool, seed: int = 1, size: float | None = None):
-    """(composite, μ, κ, info) of the paper-scale case ``name`` (Voronoi 5·10⁴ seeds / Mikado W = 8.3 L), or of its
-    small version (2,000 seeds / W = 2.2 L); ``size`` overrides the seed count (Voronoi) or W/L (Mikado)."""
-    from warpfibre.geometry import mikado, n_fibres_for, network_stats, voronoi
-
-    t = time.perf_counter()
-    if name == "voronoi":
-        base = voronoi(n_seeds=int(size) if size else (2_000 if small else 50_000), width=1.0, seed=seed)
-        lc = network_stats(base).l_c
-        lbr, k_ratio, li = 1e-3, 1e11, min(170.0 * lc, 0.45 * base.width)
-    elif name == "mikado":
-        wl = float(size) if size else (2.2 if small else 8.3)
-        base = mikado(n_fibres_for(43.5, wl), length=1.0, width=wl, seed=seed)
-        lc = network_stats(base).l_c
-        lbr, k_ratio, li = 1e-4, 1e13, min(180.0 * lc, 0.45 * base.width)
-    else:
-        raise SystemExit(f"--cases: unknown case {name!r} (voronoi, mikado)")
-    mu, mu_i = 1.0, 1e3
-    kappa = mu * (lbr * lc) ** 2
-    comp = base.with_inclusion(length=li, angle=np.pi / 4, mu=mu_i, kappa=k_ratio * kappa)
-    info = dict(case=name, l_c=lc, W_over_lc=base.width / lc, L_i_over_lc=li / lc, kappa_i_over_kappa=k_ratio,
-                mu_i_over_mu=mu_i, lb_over_lc=lbr, build_seconds=time.perf_counter() - t)
-    return comp, mu, kappa, info
-
-
-def build_case(name: str, small: bool, seed: int = 1, size: float | None = None):
-    """(model, info) of :func:`build_composite`'s case."""
-    from warpfibre.model import build_model
-
-    comp, mu, kappa, info = build_composite(name, small, seed, size)
-    t = time.perf_counter()
-    model = build_model(comp, mu, kappa)
-    info.update(n_dof=model.n_dof, n_segments=model.n_segments,
-                build_seconds=info["build_seconds"] + time.perf_counter() - t)
-    return model, info
-
-
-def potential(k, f, w) -> float:
-    return float(0.5 * w @ (k @ w) - f @ w)
-
-
-def direct_reference(k, f, rec, coords):
-    """Direct solve on this machine's CPU: CHOLMOD if installed, else SuperLU with geometric nested dissection.
-
-    Factor and solve are timed separately; the referee Π is the best of the plain
-    solve and two steps of iterative refinement.
-    """
-    from warpfibre.solve.direct import factorize
-
-    fac = factorize(k.tocsc(), coords=coords)
-    t = time.perf_counter()
-    x = fac.solve(f)
-    ts = time.perf_counter() - t
-    best = (x, potential(k, f, x))
-    for _ in range(2):
-        x = x + fac.solve(f - k @ x)
-        p = potential(k, f, x)
-        if p < best[1]:
-            best = (x, p)
-    rec["direct"] = dict(method=fac.method, factor_seconds=fac.factor_seconds, solve_seconds=ts,
-                         seconds=fac.factor_seconds + ts, potential=best[1])
-    return best
 
 
 def run_variant(label, P, op, k, f, pi_d, h_d, dev, sync, rtol, n_apply, maxiter):
@@ -179,9 +118,9 @@ def run_variant(label, P, op, k, f, pi_d, h_d, dev, sync, rtol, n_apply, maxiter
     rec["iterations"] = info["iterations"]
     rec["per_iteration_ms"] = 1e3 * rec["solve_seconds"] / max(1, info["iterations"])
     rec["energy_error_estimate"] = info["energy_error_estimate"]
-    pi = potential(k, f, w)
-    rec["pi_gap_rel_abs_pi"] = (pi - pi_d) / abs(pi_d)
-    rec["pi_gap_rel_H"] = (pi - pi_d) / h_d
+    gap = energy_gap(k, f, w, pi_d)
+    rec["pi_gap_rel_abs_pi"] = gap / abs(float(pi_d))
+    rec["pi_gap_rel_H"] = gap / h_d
     rec["setup_plus_solve_seconds"] = rec["setup_seconds"] + rec["solve_seconds"]
     return rec
 
@@ -207,8 +146,8 @@ def sweep_update(label, P, model, k, op0, args, dev, sync, maxiter) -> dict:
         ke = op1.element_matrices()
         k1 = assemble_stiffness(m1, ke).tocsr()
         f1 = assemble_load(m1, ke, GAMMA)
-        ref: dict = {}
-        w_d, pi_d = direct_reference(k1, f1, ref, m1.dof_coordinates())
+        ref = model_referee(m1, ke, k1, f1, GAMMA)
+        w_d, pi_d = ref.x, ref.pi
         h_d = float(op1.response(op1.asarray(w_d), GAMMA)[1].sum())
         t = time.perf_counter()
         Q = updated_schwarz(P, k, k1)
@@ -217,7 +156,7 @@ def sweep_update(label, P, model, k, op0, args, dev, sync, maxiter) -> dict:
         row = run_variant(lab, Q, op1, k1, f1, pi_d, h_d, dev, sync, args.rtol, 5, maxiter)
         row["update_seconds"] = t_up
         row["update_info"] = Q.info.get("update")
-        row["direct_mu1"] = ref["direct"]
+        row["direct_mu1"] = ref.record()
         row["setup_plus_solve_seconds"] = t_up + row["solve_seconds"]
     except Exception as e:
         row = {"variant": lab, "error": f"{type(e).__name__}: {str(e)[:300]}", "traceback": traceback.format_exc()[-800:]}
@@ -242,7 +181,9 @@ def run_case(name, args, results, write):
     k = assemble_stiffness(model, ke).tocsr()
     f = assemble_load(model, ke, GAMMA)
     try:
-        w_d, pi_d = direct_reference(k, f, rec, model.dof_coordinates())
+        ref = model_referee(model, ke, k, f, GAMMA)
+        rec["direct"] = ref.record()
+        w_d, pi_d = ref.x, ref.pi
     except Exception as e:  # no referee: record, keep timing
         rec["direct"] = {"error": f"{type(e).__name__}: {str(e)[:300]}"}
         w_d, pi_d = np.zeros(model.n_dof), float("nan")

@@ -1,7 +1,7 @@
 """K·u on one device: the matrix-free kernel under three memory orders, vs an assembled CSR SpMV (not a test).
 
-    python studies/bench_matvec.py --device cuda:0 --out DIR              # paper-scale Voronoi + Mikado
-    python studies/bench_matvec.py --device cpu --small --out DIR         # quick check of the script
+    python studies/bench/bench_matvec.py --device cuda:0 --out DIR              # paper-scale Voronoi + Mikado
+    python studies/bench/bench_matvec.py --device cpu --small --out DIR         # quick check of the script
 
 What limits the matrix-free product ``apply_stiffness`` (one thread per
 segment: gather 6 DOF values, compute the 6 end forces from 6 stored
@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from _bench import cpu_model, median_time
-from bench_gpu_schwarz import build_case
+from _cases import build_case
 
 
 def morton_rank(xy: np.ndarray) -> np.ndarray:
@@ -87,7 +87,7 @@ def run_case(name: str, args, sync) -> dict:
 
     dev = args.device
     t = time.perf_counter()
-    model, _ = build_case(name, args.small)  # the same paper-scale composites as bench_gpu_schwarz
+    model, _ = build_case(name, args.small)  # the named composites of _cases.py
     rec = {"case": name, "n_dof": model.n_dof, "n_segments": model.n_segments,
            "build_seconds": time.perf_counter() - t}
     n, m = model.n_dof, model.n_segments

@@ -1,7 +1,7 @@
 """Patch size and overlap of the device Schwarz preconditioner: iterations × bytes per iteration (not a test).
 
-    OMP_NUM_THREADS=1 python studies/bench_patch_tradeoff.py --out out/bench_patch_tradeoff
-    python studies/bench_patch_tradeoff.py --cases voronoi:2000,voronoi:8000 --boxes 300,1000 --overlaps 3,4.5
+    OMP_NUM_THREADS=1 python studies/bench/bench_patch_tradeoff.py --out out/bench_patch_tradeoff
+    python studies/bench/bench_patch_tradeoff.py --cases voronoi:2000,voronoi:8000 --boxes 300,1000 --overlaps 3,4.5
 
 On a GPU, ``schwarz_device`` is bandwidth-bound: one application streams the
 stored patch operators (Σ_p n_p(n_p + 1) entries, float64 or float32), the
@@ -11,17 +11,16 @@ the bytes. The iteration count does not depend on the device (the device and
 host Schwarz are the same operator: tests/solve/test_schwarz_device.py), so it
 is measured here with the host Schwarz on the CPU, at two sizes to see how it
 scales, and the GPU time per solve is *predicted* as iterations × bytes per
-iteration / ``--bandwidth`` (default 3.0 TB/s, the streaming rate measured on
-an H100 for Warp float64 arrays). The GPU lease measures the actual rate
-(studies/bench_gpu_schwarz.py); this script picks which variants it spends the
-lease on.
+iteration / ``--bandwidth`` (default 3.0 TB/s, about an H100's streaming rate
+for Warp float64 arrays). bench_gpu_schwarz.py measures the actual rate on a
+GPU; this script picks the variants worth measuring there.
 
-Cases ``voronoi:SEEDS`` / ``mikado:W_OVER_L`` are bench_gpu_schwarz.build_case
+Cases ``voronoi:SEEDS`` / ``mikado:W_OVER_L`` are the named cases of _cases.py
 with that size (l_b/l_c = 1e-3 / 1e-4, stiff inclusion κ_i/κ = 1e11 / 1e13,
 μ_i/μ = 1e3). Per (case, box DOFs, overlap): patches and mean/max patch DOFs,
 coarse size, stored patch bytes (float64), bytes per PCG iteration, PCG
 iterations at rtol 1e-8 (host Schwarz, coarse ``gdsw`` for Voronoi and
-``geneo`` for Mikado, as ``auto`` picks), Π gap vs the direct answer, and the
+``geneo`` for Mikado, as ``auto`` picks), Π gap vs the referee of _referee.py, and the
 predicted GPU seconds per solve (float64 and float32 patch storage). Writes
 bench_patch_tradeoff.json / .md to --out after every row.
 """
@@ -36,6 +35,8 @@ from pathlib import Path
 import numpy as np
 
 from _bench import cpu_model, fmt, record_variant, run_cases
+from _cases import build_case
+from _referee import energy_gap, model_referee
 
 GAMMA = 1e-5
 
@@ -56,8 +57,6 @@ def iteration_bytes(model, P, patch_itemsize: int) -> dict:
 
 
 def run_row(op, k, f, pi_d, box, overlap, coarse, bandwidth) -> dict:
-    from bench_gpu_schwarz import potential
-
     from warpfibre.solve.pcg import solve_pcg
     from warpfibre.solve.preconditioners import build_preconditioner
 
@@ -69,7 +68,7 @@ def run_row(op, k, f, pi_d, box, overlap, coarse, bandwidth) -> dict:
     row = dict(variant=f"box{box}-ov{overlap:g}", box_dofs=box, overlap=overlap, coarse=coarse,
                patches=len(P.patches), patch_mean=float(n_p.mean()), patch_max=int(n_p.max()),
                coarse_size=0 if P.phi is None else int(P.phi.shape[1]), host_setup_seconds=setup,
-               iterations=int(info["iterations"]), pi_gap_rel_abs_pi=(potential(k, f, w) - pi_d) / abs(pi_d))
+               iterations=int(info["iterations"]), pi_gap_rel_abs_pi=energy_gap(k, f, w, pi_d) / abs(float(pi_d)))
     for prec, size in (("float64", 8), ("float32", 4)):
         b = iteration_bytes(op.model, P, size)
         row[f"bytes_per_iteration_{prec}"] = b["total"]
@@ -104,8 +103,6 @@ def to_markdown(meta, results) -> str:
 
 def run_case(spec: str, args, results: list, write) -> None:
     """One ``name:size`` case: build, direct referee, then every (box, overlap) row."""
-    from bench_gpu_schwarz import build_case, direct_reference
-
     from warpfibre.solve.direct import assemble_load, assemble_stiffness
     from warpfibre.solve.operator import StiffnessOperator
     from warpfibre.solve.preconditioners import auto_coarse
@@ -118,7 +115,9 @@ def run_case(spec: str, args, results: list, write) -> None:
     ke = op.element_matrices()
     k = assemble_stiffness(model, ke).tocsr()
     f = assemble_load(model, ke, GAMMA)
-    _, pi_d = direct_reference(k, f, rec, model.dof_coordinates())
+    ref = model_referee(model, ke, k, f, GAMMA)
+    rec["direct"] = ref.record()
+    pi_d = ref.pi
     rec["variants"] = []
     coarse = auto_coarse(model)  # GenEO for Mikado, GDSW otherwise (what `auto` builds)
     for box in map(int, args.boxes.split(",")):

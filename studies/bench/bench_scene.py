@@ -1,6 +1,6 @@
 """Benchmark: a lean scene (energies only) against the same study with every output switched on.
 
-    python studies/bench_scene.py [--realisations 4] [--width-over-lc 60]
+    python studies/bench/bench_scene.py [--realisations 4] [--width-over-lc 60]
 
 Same geometry, same sweep, same solves; the difference is what a scene asks
 for: per-segment energies, displacements, the nonaffine field, the angular

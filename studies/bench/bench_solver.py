@@ -1,11 +1,12 @@
 """Solver benchmark: accuracy vs cost for direct and PCG variants (not a test).
 
-    python studies/bench_solver.py --out bench_out                 # CPU part
-    python studies/bench_solver.py --device cuda --sizes 1e4 1e5 3e5 --out bench_h100
+    python studies/bench/bench_solver.py --out bench_out                 # CPU part
+    python studies/bench/bench_solver.py --device cuda --sizes 1e4 1e5 3e5 --out bench_h100
 
 Writes ``bench.json``, ``bench.md`` (tables) and ``error_vs_time.png`` to --out.
 Networks: periodic Voronoi cut at walls, l_b/l_c = 1e-3, with a stiff
-inclusion (μ_i/μ = 1e3, κ_i/κ = 1e7·(l_b^i/l_b = 1e4)², length W/2, θ = 0.6).
+inclusion (μ_i/μ = 1e3, κ_i/κ = 1e8, length W/2, θ = 0.6). Energy errors are
+(Π(w) − Π*)/H* against the referee of _referee.py (SuperLU-ND, refined).
 Times are medians of --repeat runs; the CPU model is recorded with each table.
 """
 
@@ -18,11 +19,11 @@ import time
 from pathlib import Path
 
 import numpy as np
-
-from _bench import cpu_model
 import scipy.sparse as sp
 
-from warpfibre.geometry.voronoi import voronoi
+from _bench import cpu_model
+from _cases import base_network, bending_stiffness, composite
+from _referee import energy_gap, model_referee
 from warpfibre.model.beam import BeamOptions
 from warpfibre.model.network_model import build_model
 from warpfibre.solve.direct import HAVE_CHOLMOD, assemble_load, assemble_stiffness
@@ -34,32 +35,16 @@ GAMMA = 1e-5
 
 
 def model_for(n_dof: float, lbr=1e-3, inclusion=True, beam=None, seed=1):
+    """A Voronoi network of ≈ ``n_dof`` DOFs (n_dof/6 seeds, box side √seeds/10), with a stiff inclusion
+    (μ_i/μ = 1e3, κ_i/κ = 1e8, L_i = W/2, θ_i = 0.6) unless ``inclusion`` is false."""
     n_seeds = max(20, int(n_dof / 6))
     w = np.sqrt(n_seeds) / 10.0
-    net = voronoi(n_seeds=n_seeds, width=w, seed=seed)
-    lc = float(net.segment_lengths().mean())
-    kappa = (lbr * lc) ** 2
+    net = base_network("voronoi", n_seeds, seed, width=w)
     if inclusion:
-        net = net.with_inclusion(length=0.5 * w, angle=0.6, mu=1e3, kappa=1e8 * kappa)
+        net, mu, kappa, _ = composite(net, lbr, 1e8, li_max=0.5 * w, angle=0.6)
+    else:
+        kappa, _ = bending_stiffness(net, lbr)
     return build_model(net, 1.0, kappa, beam=beam)
-
-
-def reference(k, f, coords=None):
-    """SuperLU (symmetric mode; geometric nested dissection when ``coords`` are given) + 2 refinement steps:
-    (x, factor seconds, solve seconds)."""
-    from warpfibre.solve.direct import factorize
-
-    fac = factorize(sp.csc_matrix(k), method="superlu", coords=coords)
-    t1 = time.perf_counter()
-    x = fac.solve(f)
-    t2 = time.perf_counter()
-    for _ in range(2):
-        x = x + fac.solve(f - k @ x)
-    return x, fac.factor_seconds, t2 - t1
-
-
-def pot(k, f, x):
-    return 0.5 * float(x @ (k @ x)) - float(f @ x)
 
 
 def _graph(op, P) -> bool:
@@ -79,21 +64,23 @@ def med(fn, repeat):
 
 
 def setup(n_dof, device, **kw):
+    """(model, op, K, f, referee, H*) of :func:`model_for`'s network; the referee is SuperLU-ND refined
+    (_referee.py), its factor and plain solve timed as the direct solve."""
     model = model_for(n_dof, **kw)
     op = StiffnessOperator(model, device=device)
     ke = op.element_matrices()
     k, f = assemble_stiffness(model, ke), assemble_load(model, ke, GAMMA)
-    x, tf, ts = reference(k, f, model.dof_coordinates())
-    h = float(op.response(op.asarray(x), GAMMA)[1].sum())
-    return model, op, k, f, x, h, tf, ts
+    ref = model_referee(model, ke, k, f, GAMMA, method="superlu")
+    h = float(op.response(op.asarray(ref.x), GAMMA)[1].sum())
+    return model, op, k, f, ref, h
 
 
 def bench_sizes(args, rows):
     for n in args.sizes:
-        model, op, k, f, x, h, tf, ts = setup(n, args.device)
-        pi_ref = pot(k, f, x)
-        rows.append({"table": "size", "n_dof": model.n_dof, "method": "direct-superlu-nd", "setup_s": tf,
-                     "solve_s": ts, "iterations": 0, "rel_energy_error": 0.0})
+        model, op, k, f, ref, h = setup(n, args.device)
+        pi_ref = ref.pi
+        rows.append({"table": "size", "n_dof": model.n_dof, "method": "direct-superlu-nd", "setup_s": ref.factor_seconds,
+                     "solve_s": ref.solve_seconds, "iterations": 0, "rel_energy_error": 0.0})
         if HAVE_CHOLMOD:
             from sksparse.cholmod import cholesky
 
@@ -112,7 +99,7 @@ def bench_sizes(args, rows):
                 (w, info), tsolve = med(lambda: solve_pcg(op, GAMMA, rtol=1e-8, precond=P, maxiter=20000, graph=graph),
                                         args.repeat if pre == "schwarz_device" or (pre == "schwarz" and model.n_dof <= 1e5)
                                         else 1)
-                err = (pot(k, f, w) - pi_ref) / h
+                err = energy_gap(k, f, w, pi_ref) / h
                 rows.append({"table": "size", "n_dof": model.n_dof, "method": f"pcg-{pre}{opts or ''}",
                              "setup_s": tsetup, "solve_s": tsolve, "iterations": info["iterations"],
                              "rel_energy_error": err, "per_iteration_ms": 1e3 * tsolve / max(1, info["iterations"]),
@@ -124,9 +111,10 @@ def bench_sizes(args, rows):
 
 
 def bench_tolerance(args, rows):
-    model, op, k, f, x, h, tf, ts = setup(args.tol_size, args.device)
-    pi_ref = pot(k, f, x)
-    rows.append({"table": "tolerance", "method": "direct-superlu", "rtol": 0, "time_s": tf + ts,
+    model, op, k, f, ref, h = setup(args.tol_size, args.device)
+    pi_ref = ref.pi
+    rows.append({"table": "tolerance", "method": "direct-superlu", "rtol": 0,
+                 "time_s": ref.factor_seconds + ref.solve_seconds,
                  "rel_energy_error": 0.0, "n_dof": model.n_dof})
     for pre, opts in args.preconditioners:
         if pre == "block_jacobi":
@@ -139,7 +127,7 @@ def bench_tolerance(args, rows):
                                                      graph=_graph(op, P)), rep)
                 rows.append({"table": "tolerance", "method": f"pcg-{pre}", "rtol": rtol, "time_s": t,
                              "setup_s": P.setup_seconds, "iterations": info["iterations"], "n_dof": model.n_dof,
-                             "rel_energy_error": max((pot(k, f, w) - pi_ref) / h, 0.0),
+                             "rel_energy_error": max(energy_gap(k, f, w, pi_ref) / h, 0.0),
                              "estimate": info["energy_error_estimate"]})
             except Exception as e:
                 rows.append({"table": "tolerance", "method": f"pcg-{pre}", "rtol": rtol, "error": str(e)[:160]})
@@ -148,15 +136,15 @@ def bench_tolerance(args, rows):
 
 def bench_precision(args, rows):
     for incl in (False, True):
-        model, op, k, f, x, h, tf, ts = setup(args.tol_size, args.device, inclusion=incl)
-        pi_ref = pot(k, f, x)
+        model, op, k, f, ref, h = setup(args.tol_size, args.device, inclusion=incl)
+        pi_ref = ref.pi
         P = build_preconditioner(op, "schwarz")
         for prec, rtol in (("float64", 1e-5), ("float64", 1e-8), ("float32", 1e-5)):
             o = op if prec == "float64" else StiffnessOperator(model, device=args.device, precision="float32")
             try:
                 (w, info), t = med(lambda: solve_pcg(o, GAMMA, rtol=rtol, precond=P), args.repeat)
                 rows.append({"table": "precision", "inclusion": incl, "precision": prec, "rtol": rtol, "time_s": t,
-                             "iterations": info["iterations"], "rel_energy_error": (pot(k, f, w) - pi_ref) / h})
+                             "iterations": info["iterations"], "rel_energy_error": energy_gap(k, f, w, pi_ref) / h})
             except Exception as e:
                 rows.append({"table": "precision", "inclusion": incl, "precision": prec, "rtol": rtol,
                              "error": str(e)[:160]})
@@ -254,7 +242,7 @@ def main():
     out.mkdir(parents=True, exist_ok=True)
     meta = {"device": args.device, "cpu": cpu_model(), "repeat": args.repeat, "cholmod": HAVE_CHOLMOD}
     rows = []
-    # every finished row is on disk at once: a lease that runs out keeps what it measured
+    # every finished row is on disk at once: a run cut short keeps what it measured
     args.flush = lambda rows: (out / "bench.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=1,
                                                                            default=str))
     for part, fn in [("sizes", bench_sizes), ("tolerance", bench_tolerance), ("precision", bench_precision),

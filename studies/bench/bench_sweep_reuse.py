@@ -1,7 +1,7 @@
 """What a μ_i / κ_i sweep of one realisation can reuse, measured (not a test).
 
-    python studies/bench_sweep_reuse.py --out DIR            # CPU: direct analysis + Schwarz update
-    python studies/bench_sweep_reuse.py --small --out DIR    # quick check
+    python studies/bench/bench_sweep_reuse.py --out DIR            # CPU: direct analysis + Schwarz update
+    python studies/bench/bench_sweep_reuse.py --small --out DIR    # quick check
 
 1. Direct: CHOLMOD (if installed) ``analyze`` vs numeric factorisation on a
    paper-scale Voronoi (300k DOF) and Mikado (293k DOF) composite — the part a
@@ -24,26 +24,25 @@ from pathlib import Path
 
 import numpy as np
 
+import _cases
 from _bench import cpu_model
 
 TARGETS = [(1e4, None), (1.0, None), (1e-3, None), (1e-6, None), (1e3, 1e6), (1e3, 1.0), (1e3, 1e-2)]
 
 
 def composite(kind: str, scale: str, seed: int = 1):
-    from warpfibre.geometry import mikado, n_fibres_for, network_stats, voronoi
-
+    """(composite, κ, κ_i/κ) of a ``paper`` / ``pcg`` / ``small`` case: Voronoi (5·10⁴ / 2,000 / 500 seeds,
+    l_b/l_c = 1e-3, κ_i/κ = 1e11) or Mikado (W/L = 8.3 / 2.2 / 2.2, l_b/l_c = 1e-4, κ_i/κ = 1e13); μ_i/μ = 1e3,
+    L_i = min(180 l_c (paper) or 30 | 43 l_c, 0.45 W), θ_i = π/4."""
     if kind == "voronoi":
-        n = {"paper": 50_000, "pcg": 2_000, "small": 500}[scale]
-        base = voronoi(n_seeds=n, width=1.0, seed=seed)
-        lc = network_stats(base).l_c
-        lbr, kr, li = 1e-3, 1e11, min((180.0 if scale == "paper" else 30.0) * lc, 0.45)
+        base = _cases.base_network("voronoi", {"paper": 50_000, "pcg": 2_000, "small": 500}[scale], seed)
+        lbr, kr, li = 1e-3, 1e11, (180.0 if scale == "paper" else 30.0)
     else:
-        wl = {"paper": 8.3, "pcg": 2.2, "small": 2.2}[scale]
-        base = mikado(n_fibres_for(43.5 if scale != "small" else 15.0, wl), length=1.0, width=wl, seed=seed)
-        lc = network_stats(base).l_c
-        lbr, kr, li = 1e-4, 1e13, min((180.0 if scale == "paper" else 43.0) * lc, 0.45 * wl)
-    kappa = (lbr * lc) ** 2
-    return base.with_inclusion(length=li, angle=np.pi / 4, mu=1e3, kappa=kr * kappa), kappa, kr
+        base = _cases.base_network("mikado", {"paper": 8.3, "pcg": 2.2, "small": 2.2}[scale], seed,
+                            l_over_lc=43.5 if scale != "small" else 15.0)
+        lbr, kr, li = 1e-4, 1e13, (180.0 if scale == "paper" else 43.0)
+    comp, _, kappa, _ = _cases.composite(base, lbr, kr, li_over_lc=li, li_max=0.45 * base.width)
+    return comp, kappa, kr
 
 
 def model_for(comp, kappa, mu_ratio, kappa_ratio):
