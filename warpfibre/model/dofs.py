@@ -58,7 +58,7 @@ def build_dofs(net: Network, joints: str = "welded", boundary: str = "walls") ->
         hinged = (n_fibres_at > 1) & ~touches_inclusion
     key_fibre = np.where(hinged[seg], net.fibre[:, None], -1)  # (m, 2)
     # one rotation per node with no segment too (isolated nodes are pruned upstream); the (node, fibre)
-    # pairs as one int64 key ordered like the pairs (a 1D unique: ~30x faster than np.unique(axis=0))
+    # pairs as one int64 key ordered like the pairs (a 1D unique: far faster than np.unique(axis=0))
     span = int(key_fibre.max(initial=-1)) + 2
     ukey, rot_of_end = np.unique(seg.ravel().astype(np.int64) * span + (key_fibre.ravel() + 1), return_inverse=True)
     uniq = np.stack([ukey // span, ukey % span - 1], axis=1)

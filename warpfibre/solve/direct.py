@@ -6,7 +6,8 @@ CHOLMOD (scikit-sparse, optional extra ``warpfibre[cholmod]``) when installed,
 else SciPy's SuperLU. Iterative refinement with an extended-precision
 (``np.longdouble``) residual polishes the answer at extreme stiffness
 contrasts, where neither a float64 factorisation nor a float64 residual is
-accurate enough (issue 13, item 7; docs/solver.md).
+accurate enough (docs/solver.md, "The direct solve and its refinement";
+docs/references.md [15]).
 """
 
 from __future__ import annotations
@@ -128,9 +129,9 @@ class SymbolicCache(PatternCache):
     """Symbolic analyses of K (fill-reducing ordering, elimination tree), keyed by its sparsity pattern.
 
     The points of a μ_i or κ_i sweep of one realisation share K's pattern, so
-    one analysis serves them all: CHOLMOD's ``analyze`` is ≈ 20 % of a
-    300k-DOF factorisation (0.29 of 1.25 s, AMD EPYC), SuperLU's geometric
-    nested-dissection ordering is computed once.
+    one analysis serves them all: CHOLMOD's ``analyze`` runs once per pattern
+    (its share of a factorisation: BENCHMARKS.md, "Sweeps"), and SuperLU's
+    geometric nested-dissection ordering is computed once.
     """
 
 
@@ -180,7 +181,7 @@ def factorize(
     """Factorise K with ``cholmod`` / ``pardiso`` (if installed), ``superlu`` or ``auto`` (CHOLMOD if installed, else SuperLU).
 
     coords: (n_dof, 2) DOF positions; SuperLU then uses a geometric nested
-    dissection ordering (~20x faster than its own orderings at 3e5 DOF).
+    dissection ordering (:mod:`.ordering`; far less fill than its own orderings).
     symbolic: a :class:`SymbolicCache` shared by solves with the same sparsity
     pattern (a sweep of one realisation): the analysis is done once.
 

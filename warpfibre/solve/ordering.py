@@ -1,14 +1,12 @@
 """Geometric nested-dissection ordering of the DOFs for sparse factorisation.
 
 SuperLU's built-in orderings (minimum degree on AᵀA or A + Aᵀ) produce a lot
-of fill on 2D networks of ~10⁵ nodes: a paper-scale Voronoi system
-(300k DOF) takes ~70 s to factorise with ``MMD_AT_PLUS_A`` on a 2-core CPU.
-Networks come with coordinates, so a nested dissection is cheap to build from
+of fill on 2D networks of ~10⁵ nodes. Networks come with coordinates, so a nested dissection is cheap to build from
 geometry: split the DOFs at the median of the longer extent, take as
 separator the DOFs on one side that couple to the other (the stiffness graph
 decides, so x-periodic wrap-around couplings are separated too), recurse on
-both halves and number each separator after its halves. With that ordering
-SuperLU factorises the same system in ~3 s.
+both halves and number each separator after its halves (docs/references.md [14]).
+What the ordering saves at paper scale: BENCHMARKS.md ("The direct solve").
 """
 
 from __future__ import annotations

@@ -21,7 +21,7 @@ whatever precision — converges to another problem (3e-4 off in H at
 l_b/l_c = 3e-5, μ_i/μ = 1e6, κ_i/κ = 1e13; docs/direct.md). The Warp
 kernels never form those sums.
 
-Cost: object arrays of mpf, ~10 s at 2k DOF: a test referee, not a solver.
+Cost: object arrays of mpf, slow even at a few thousand DOF: a test referee, not a solver.
 Needs ``mpmath`` (the ``test`` extra).
 """
 

@@ -27,13 +27,15 @@ KINDS = {"none": Preconditioner, "jacobi": Jacobi, "block_jacobi": BlockJacobi, 
 
 
 def auto_coarse(model) -> str:
-    """``geneo`` for Mikado networks (fibres longer than the patches: 584 → 43 iterations at 20.7k DOF,
-    setup + solve 3.3 vs 4.3 s on the CPU), ``gdsw`` otherwise (Voronoi: GenEO's setup does not pay)."""
+    """``geneo`` for Mikado networks (fibres longer than the patches carry near-floppy modes that GDSW misses),
+    ``gdsw`` otherwise (on Voronoi networks GenEO's setup does not pay). Measured: BENCHMARKS.md, "Schwarz
+    coarse spaces"."""
     return "geneo" if model.network.meta.get("generator") == "mikado" else "gdsw"
 
 
 def auto_kind(device: str | None) -> str:
-    """``schwarz_device`` on CUDA devices, host ``schwarz`` on the CPU (measured faster there: BENCHMARKS.md)."""
+    """``schwarz_device`` on CUDA devices, host ``schwarz`` on the CPU (the faster of the two on each: BENCHMARKS.md,
+    "Device Schwarz")."""
     import warp as wp
 
     return "schwarz_device" if device is not None and wp.get_device(device).is_cuda else "schwarz"

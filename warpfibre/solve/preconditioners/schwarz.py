@@ -1,6 +1,6 @@
 """Two-level overlapping additive Schwarz with a GDSW-type or GenEO-type coarse space (host, SciPy).
 
-Recipe (issue 3, measured there on Voronoi networks up to 192k DOF):
+The method (docs/solver.md, "Preconditioners"; GDSW and GenEO: docs/references.md [11], [12]):
 
 * non-overlapping **boxes** tile the cell (``target_dofs`` free DOFs each);
   nodes joined by very short segments (< ``merge_length`` l_c) are kept in one
@@ -35,13 +35,10 @@ z = Σ_i R_iᵀ K_i⁻¹ R_i r + Φ (ΦᵀKΦ)⁻¹ Φᵀ r (symmetric, positive
 Setup and apply run on the host in float64; on CUDA every apply copies r to
 the host and z back (see docs/solver.md for what that costs).
 
-Measured (studies/bench/bench_coarse_space.py, AMD EPYC, one thread, rtol 1e-8,
-default boxes/overlap): Mikado L/l_c = 43.5, l_b/l_c = 1e-4, κ_i/κ = 1e13 needs
-584 / 775 PCG iterations with ``gdsw`` at 20.7k / 68k DOF and 43 / 52 with
-``geneo`` (coarse space 5-6 % of the DOFs, Φ dense on each patch: apply ≈ 2×
-gdsw's; setup 2.7 / 10 s, ~85 % of it the ARPACK eigensolves, vs 0.2 / 0.9 s).
-Voronoi 12k DOF: 94 (gdsw) vs 26 (geneo, but 11 % of the DOFs and 8.5 s setup):
-``gdsw`` stays the default; ``geneo`` is for long-fibre (Mikado) networks.
+``gdsw`` is the default; ``geneo`` is for long-fibre (Mikado) networks, whose
+near-floppy modes span several patches and which GDSW's rigid interface modes
+miss. Iteration counts and setup costs of both, per network: BENCHMARKS.md
+("Schwarz coarse spaces"; script studies/bench/bench_coarse_space.py).
 """
 
 from __future__ import annotations
@@ -197,9 +194,8 @@ _THREAD_LIMIT = None  # a worker's BLAS thread limit, kept alive for the worker'
 
 def _limit_blas_threads() -> None:
     """One BLAS/OpenMP thread per pool worker: the workers already fill the CPUs, and each worker's BLAS
-    starting one thread per CPU oversubscribes them. Measured, GenEO eigensolves of a 52k-DOF Mikado
-    network in 2 workers on 2 vCPUs: 14.5 s with the default threads, 4.2–5.0 s limited; 16 unlimited
-    workers on the 16-core H100 host took 340 s at 293k DOF."""
+    starting one thread per CPU oversubscribes them (what that cost the GenEO eigensolves: BENCHMARKS.md,
+    "Schwarz coarse spaces")."""
     global _THREAD_LIMIT
     try:
         from threadpoolctl import threadpool_limits

@@ -15,8 +15,7 @@ reused); what changes is how the local problems are solved:
   padded with identity to size classes of 32; the default on the CPU
   backend), or by Warp kernels on the device (``factor_on="device"``, the
   default on CUDA: blocked right-looking Cholesky and L⁻¹, batched over the
-  patches; measured on one H100 at 300k DOF, unblocked: 2.5 s against 22.7 s
-  of host LAPACK); either way they live in flat arrays of ≤ 1 GiB chunks;
+  patches); either way they live in flat arrays of ≤ 1 GiB chunks;
 * coarse level: Φ (and Φᵀ) as device CSR; K_c = ΦᵀKΦ is inverted densely
   (float64, symmetric, from its Cholesky factor: LAPACK, or the same device
   kernels with ``factor_on="device"``) and applied as a device GEMV when
@@ -30,16 +29,16 @@ reused); what changes is how the local problems are solved:
 apply(r, z): z = Σ_p R_pᵀ S_p M_pᵀ M_p S_p R_p r + Φ K_c⁻¹ Φᵀ r — six or seven
 Warp launches per chunk set (kernels/schwarz.py), float64 accumulation, the
 same code on ``cpu`` and ``cuda``, CUDA-graph capturable when the coarse level
-is on the device. Measured on one H200 at 300k DOF: 2.7 ms per apply, 1.4×
-its bandwidth floor (BENCHMARKS.md).
+is on the device. The apply streams the stored factors once, so on a GPU it is
+bandwidth-bound; its time against that floor, and the setup times of either
+``factor_on``: BENCHMARKS.md ("Device Schwarz").
 
 Default boxes of 300 DOF with an overlap of 3 l_c (host ``schwarz``: 1,300 / 4.5):
-on a GPU the apply is bandwidth-bound, and studies/bench/bench_patch_tradeoff.py
-measured iterations × bytes per iteration lowest there (93 iterations at 48k DOF
-vs 77 with overlap 4.5, but 0.63 vs 1.16 GB of float64 patch factors). With a
-GenEO coarse space (Mikado) the defaults are 1,300 / 4.5: at 293k DOF they give
-18,872 coarse vectors (6.4 %, dense on the device; 60 iterations on one H100),
-where 300 / 3 gives 36,458 (12.4 %, beyond a dense coarse inverse).
+the product of iterations and bytes per iteration, which sets the solve time of a
+bandwidth-bound apply, is lowest there among the boxes and overlaps measured
+(BENCHMARKS.md, "Patch size and overlap"). With a GenEO coarse space (Mikado) the
+defaults are 1,300 / 4.5: smaller boxes give a GenEO coarse space too large for a
+dense coarse inverse at paper scale.
 
 ``patch_dof`` (optional) sets the box grid so that the mean patch *including
 its overlap* is about that many DOFs (memory ∝ Σ n_p², the apply streams it

@@ -2,10 +2,9 @@
 
 A μ_i or κ_i sweep changes K only in the rows of the inclusion's DOFs; the
 network, the boxes, the patches and the coarse basis Φ stay valid. Reusing
-the preconditioner unchanged costs iterations (measured, 12k-DOF Voronoi
-composite, l_b/l_c = 1e-3, κ_i/κ = 1e11, built at μ_i/μ = 1e3: 104 → 609
-iterations at μ_i/μ = 1e-6), because the patches and the coarse matrix still
-hold the old inclusion. :func:`updated_schwarz` therefore re-factorises only
+the preconditioner unchanged costs iterations, the more the farther the
+stiffness moved (BENCHMARKS.md, "Sweeps"), because the patches and the coarse
+matrix still hold the old inclusion. :func:`updated_schwarz` therefore re-factorises only
 the patches that hold a changed DOF and forms the coarse matrix ΦᵀK_newΦ with
 the old Φ (its harmonic extension, the expensive part of the setup, is
 kept). Every other patch factor is shared with the original.
@@ -311,8 +310,7 @@ class PreconditionerCache:
     (:func:`updated_schwarz`); other kinds are rebuilt (their setup is cheap).
     It also keeps the last solution per pattern: :meth:`initial_guess` returns
     it (scaled to the new γ) as the warm start of the next point of the same
-    pattern (measured, 12k-DOF Voronoi composite, μ_i/μ 10³ → 10⁻³ in decades:
-    13–73 instead of 73–92 iterations at rtol 1e-8). ``builds``, ``updates`` and
+    pattern (what that saves: BENCHMARKS.md, "Sweeps"). ``builds``, ``updates`` and
     ``warm_starts`` count what happened.
 
         cache = PreconditionerCache()
