@@ -19,7 +19,7 @@ Per-segment data (one row per segment, dtype float32 or float64 = ``T``):
            strain γ (global frame), so the end displacement is
            γ·affine + x[dofs].
 
-Element (exact 2D Timoshenko frame, local DOFs u1 v1 θ1 u2 v2 θ2, a = μ/ℓ)::
+Element (exact 2D Timoshenko frame, docs/model.md §3.1; local DOFs u1 v1 θ1 u2 v2 θ2, a = μ/ℓ)::
 
     N   = a (u2 − u1)
     f_v1 = c (12 (v1 − v2) + 6ℓ (θ1 + θ2))             f_v2 = −f_v1
@@ -27,7 +27,7 @@ Element (exact 2D Timoshenko frame, local DOFs u1 v1 θ1 u2 v2 θ2, a = μ/ℓ):
     f_θ2 = cℓ (6 (v1 − v2) + (2−Φ)ℓ θ1 + (4+Φ)ℓ θ2)
 
 A chain of n linear one-point-shear elements condenses exactly to this with
-Φ → Φ − 1/n² (REFERENCES.md), so the kernels never see interior nodes.
+Φ → Φ − 1/n² (docs/model.md §3.2), so the kernels never see interior nodes.
 
 The kernels are generic in ``T``; overloads for float32 and float64 are
 registered at import, so one module compiles once per device.

@@ -41,7 +41,7 @@ def test_serial_run_matches_direct_shear(tmp_path):
     # the base network (H0) is shared by the sweep: identical at both angles
     assert np.array_equal(ds.H0[0].values, ds.H0[1].values) and np.array_equal(ds.l_c[0].values, ds.l_c[1].values)
     assert (ds.status.values == OK).all()
-    assert (ds.result_status.values == "ok").all()  # the post-solve checks of every point (issue 13, item 6)
+    assert (ds.result_status.values == "ok").all()  # the post-solve checks of every point (docs/solver.md)
     # re-running skips everything
     s2 = run_scene(scene, tmp_path / "r.zarr", progress=False)
     assert (s2.done, s2.skipped) == (0, 4)

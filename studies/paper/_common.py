@@ -38,7 +38,7 @@ SCALES = ("tiny", "small", "paper")
 def parse_args(study: str, description: str, argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog=f"studies/paper/{study}.py", description=description)
     p.add_argument("--scale", choices=SCALES, default="small",
-                   help="tiny: seconds (smoke test); small: minutes on a CPU; paper: MODEL.md §4 sizes (GPU)")
+                   help="tiny: seconds (smoke test); small: minutes on a CPU; paper: the paper-scale sizes of docs/model.md §6 (GPU)")
     p.add_argument("--out", default=f"results/{study}", help="output folder (store + figures)")
     p.add_argument("--scene", default=None, help="scene TOML to use instead of studies/paper/scenes/<study>_<scale>.toml")
     p.add_argument("--device", default=None, help="override solver.device of the scene (cpu, cuda, cuda:N)")

@@ -37,7 +37,7 @@ def test_l_over_lc_after_pruning(ensemble):
     diff = ratios - preds
     se = diff.std(ddof=1) / np.sqrt(diff.size)
     assert abs(diff.mean()) < 4.5 * se + 1e-3 * preds.mean()
-    # reference Monte Carlo value of REFERENCES.md: 16.43 at rho L = 24
+    # the closed form of docs/model.md §7.4 at rho L = 24 (nu = 48/pi): 16.43
     assert expected_l_over_lc(2 * 24 / np.pi) == pytest.approx(16.43, abs=0.01)
 
 

@@ -1,4 +1,4 @@
-"""Single beams against closed forms (REFERENCES.md): cantilever, guided beam, 1/n² chain law."""
+"""Single beams against closed forms (docs/model.md §7.1, §3.2): cantilever, guided beam, 1/n² chain law."""
 
 from __future__ import annotations
 

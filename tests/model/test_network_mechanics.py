@@ -22,7 +22,7 @@ def honeycomb(n_cols: int, n_rows: int):
 
 
 def honeycomb_G(kappa, mu, ell, phi_eff):
-    """REFERENCES.md: G* = 4√3 (κ/ℓ³) / (1 + Φ + 12κ/(μℓ²)), Φ the segment's effective Φ."""
+    """docs/model.md §7.2: G* = 4√3 (κ/ℓ³) / (1 + Φ + 12κ/(μℓ²)), Φ the segment's effective Φ."""
     return 4 * SQ3 * kappa / ell**3 / (1 + phi_eff + 12 * kappa / (mu * ell**2))
 
 
@@ -180,7 +180,7 @@ def test_hinged_mikado_affine_limit():
 
 
 def test_geometric_affine_modulus_matches_finite_fibre_formula():
-    """G_aff from the geometry vs (ρμ/8)(ν − 2 + (ν + 2)e^{−ν})/ν (REFERENCES.md), over realisations."""
+    """G_aff from the geometry vs (ρμ/8)(ν − 2 + (ν + 2)e^{−ν})/ν (docs/model.md §7.4), over realisations."""
     n_fibres, length, width, mu = 300, 3.0, 12.0, 1.0
     rho = n_fibres * length / width**2
     nu = 2 * rho * length / np.pi

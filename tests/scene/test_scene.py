@@ -143,7 +143,7 @@ def test_file_network(tmp_path):
         load_scene(tmp_path / "b.toml")
 
 
-# ---------------------------------------------------------------- issue 13, item 9
+# ---------------------------------------------------------------- input oddities: a message that says what to write
 def test_angle_in_degrees_by_mistake_points_to_angle_deg():
     probs = problems(BASE.replace("angle_deg = 30.0", "angle = 45.0"))
     assert len(probs) == 1 and "inclusion.angle = 45.0" in probs[0]

@@ -1,4 +1,4 @@
-"""Post-solve checks (issue 13, item 6): both sides of the trusted range, and a flag is never silent.
+"""Post-solve checks (docs/solver.md, "Trustworthy range"): both sides of the trusted range, a flag never silent.
 
 A small Voronoi network (50 seeds, l_c ≈ 0.1, 300 DOF) with μ = 1 and κ from 1e-10 down to 1e-17, i.e.
 ρ = G_affine/G from 4e5 to 4e12: inside the range every modulus agrees and status is ok; where the

@@ -1,13 +1,13 @@
 """Hard cases: PCG reaches the direct answer's potential, or says it cannot.
 
-Referee (issue 3): the total potential Π(w) = ½wᵀKw − fᵀw of the assembled K
+Referee: the total potential Π(w) = ½wᵀKw − fᵀw of the assembled K
 (the wall work is inside f). Π(w) − Π(w*) = ½‖w − w*‖²_K, so the lower Π is
 the better answer. For every case PCG must reach Π within 1e-10·|Π| of the
 referee (SuperLU refined with an extended-precision residual until the energy
 stops changing, :func:`reference`) or below it, and each
 energy part (mode × family) must agree with the direct one to 1e-6 of the
 total energy. PCG must converge on every listed case: a ConvergenceError on
-one of them is a test failure (issue 13, item 8), not an expected outcome.
+one of them is a test failure (docs/solver.md, "What converges"), not an expected outcome.
 Where a raise *is* the expected outcome (block-Jacobi, AMG with too few steps,
 a mechanism) the test says so with ``pytest.raises``. Never NaN.
 """
@@ -126,7 +126,7 @@ def reference(model):
     """Assembled K, f and the referee: the direct solve refined with an extended-precision residual.
 
     SuperLU (nested dissection) + CG refinement in np.longdouble until the energy stops changing
-    (solve_direct, issue 13 item 7): within ≤ 1e-10 of H of an independent referee (another ordering,
+    (solve_direct; docs/solver.md, "The direct solve"): within ≤ 1e-10 of H of an independent referee (another ordering,
     60 steps) on every case here, where SuperLU with float64 refinement is off by up to 1e-9
     (incl_mu1e6_k1e13) and 2e-4 (a composite at l_b/l_c = 3e-5, tests/solve/test_direct_refinement.py).
     """

@@ -1,4 +1,4 @@
-"""Input checks of shear() / solve_model(): what they accept and how they refuse (issue 13, item 9)."""
+"""Input checks of shear() / solve_model(): what they accept and how they refuse."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Shear moduli from energies and the affine modulus from geometry (MODEL.md §5).
+"""Shear moduli from energies and the affine modulus from geometry (docs/model.md §5).
 
 All moduli are 2D (per unit depth): force per length.
 """

@@ -1,6 +1,6 @@
 """Nonaffinity of a displacement field: nodal |U - U_aff| and the angular measure <dtheta^2(r)>.
 
-Conventions (MODEL.md §2, §5; REFERENCES.md "Nonaffinity"):
+Conventions (docs/model.md §4, §5):
 
 * ``displacement`` is the solver's (n_nodes, 3) total displacement
   (u_x, u_y, theta), affine part included; only (u_x, u_y) is used here.
@@ -11,7 +11,7 @@ Conventions (MODEL.md §2, §5; REFERENCES.md "Nonaffinity"):
   exactly the affine field of the image point: the nonaffine part
   U - U_aff is therefore periodic, and defined up to a rigid translation
   (removed here by subtracting its mean).
-* Angular nonaffinity (Head, Levine & MacKintosh 2003): for a pair of nodes
+* Angular nonaffinity (Head, Levine & MacKintosh 2003, docs/references.md [2]): for a pair of nodes
   with reference separation r (minimum image in x; in y too for
   Lees-Edwards), theta_aff = atan2(r_y, r_x + gamma r_y) and theta the angle
   of the deformed separation. dtheta = theta - theta_aff wrapped to (-pi, pi]

@@ -12,10 +12,10 @@ Segments join consecutive crossings along each fibre (the dangling ends
 beyond the first/last crossing are dropped), then non-wall nodes of
 coordination 1 are removed iteratively (:func:`.cleanup.prune_dangling`).
 
-Two definitions of the mean segment length are in use (REFERENCES.md):
+Two definitions of the mean segment length are in use (docs/model.md §7.4):
 ``l_c`` = mean length of the segments that remain after pruning (the seed's,
 reported by :func:`warpfibre.geometry.network_stats`), and ``L / nu`` with
-``nu`` the mean number of crossings per fibre (Head et al.).
+``nu`` the mean number of crossings per fibre (Head et al., docs/references.md [2]).
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ __all__ = ["mikado", "expected_l_over_lc", "crossings_for_l_over_lc", "n_fibres_
 
 
 def expected_l_over_lc(nu: float) -> float:
-    """L / l_c after dangling-end removal for ``nu`` crossings per fibre (REFERENCES.md)."""
+    """L / l_c after dangling-end removal for ``nu`` crossings per fibre (docs/model.md §7.4)."""
     e = np.exp(-nu)
     return float(nu * (nu - 1.0 + e) / (nu - 2.0 + (nu + 2.0) * e))
 
@@ -50,7 +50,7 @@ def crossings_for_l_over_lc(l_over_lc: float) -> float:
 def n_fibres_for(l_over_lc: float, width_over_length: float, aspect: float = 1.0) -> int:
     """Number of fibres giving L/l_c in a box ``width = width_over_length * L``, ``height = aspect * width``.
 
-    Uses Buffon: nu = 2 rho L / pi with rho = N L / (W H).
+    Uses Buffon (docs/references.md [7]): nu = 2 rho L / pi with rho = N L / (W H).
     """
     nu = crossings_for_l_over_lc(l_over_lc)
     wl = positive_float("width_over_length", width_over_length)

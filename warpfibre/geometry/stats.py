@@ -1,6 +1,6 @@
 """Network statistics: segment lengths, l_c, coordination, line density.
 
-Two mean-segment-length definitions (REFERENCES.md):
+Two mean-segment-length definitions (docs/model.md §7.4):
 
 * ``l_c`` -- mean length of the *base* segments present in the network (for
   generated networks: after dangling-end removal). This is the seed paper's

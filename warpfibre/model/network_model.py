@@ -6,7 +6,7 @@ that cannot carry load), resolves per-segment stiffnesses, computes element
 coefficients and the DOF map, and the affine end displacements per unit shear
 strain. The result is immutable and device-independent (numpy, float64).
 
-Boundary conditions (MODEL.md §2), with the displacement split as
+Boundary conditions (docs/model.md §4), with the displacement split as
 u = γ·u_aff + w, u_aff(x, y) = (y, 0, 0):
 
 * ``walls``: bottom nodes fixed, top nodes u_x = γ H, u_y = θ = 0, x periodic

@@ -1,4 +1,4 @@
-"""Cheap checks after every solve (issue 13, item 6): a disagreement is flagged, never silent.
+"""Cheap checks after every solve: a disagreement is flagged, never silent (docs/solver.md, "Trustworthy range").
 
 ρ = G_affine/G, the affine-to-actual energy ratio (≈ 0.4 (l_c/l_b)² for a bending-dominated Voronoi
 network), sets what float64 can resolve: G from the energy (a sum of squares) stays accurate to ≤ 1e-6
