@@ -276,7 +276,7 @@ def test_factors_computed_on_the_device(refs, pre):
     _, info_h = solve_pcg(op, GAMMA, rtol=1e-10, precond=host)
     # At this contrast (κ_i/κ = 1e13, small boxes) the diagonally scaled K_c has cond 2e10 and the iteration
     # count is chaotic in rounding: all-host 128, all-device 205, and every hybrid that swaps one part
-    # (patch factors, Φ, or K_c⁻¹ by LAPACK) back to 128 (studies/probe_coarse_sensitivity.py); a random
+    # (patch factors, Φ, or K_c⁻¹ by LAPACK) back to 128 (BENCHMARKS.md §7, "Rounding sensitivity"); a random
     # relative perturbation of 5e-9 makes the preconditioner indefinite — so only a bound here; on the
     # standard boxes every hard case is within −12 … +2 iterations (test_pcg_hard_cases)
     assert info["iterations"] <= 1.7 * info_h["iterations"], (info["iterations"], info_h["iterations"])

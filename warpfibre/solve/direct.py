@@ -130,7 +130,7 @@ class SymbolicCache(PatternCache):
 
     The points of a μ_i or κ_i sweep of one realisation share K's pattern, so
     one analysis serves them all: CHOLMOD's ``analyze`` runs once per pattern
-    (its share of a factorisation: BENCHMARKS.md, "Sweeps"), and SuperLU's
+    (its share of a factorisation: BENCHMARKS.md §4, "Sweeps"), and SuperLU's
     geometric nested-dissection ordering is computed once.
     """
 

@@ -6,7 +6,7 @@ geometry: split the DOFs at the median of the longer extent, take as
 separator the DOFs on one side that couple to the other (the stiffness graph
 decides, so x-periodic wrap-around couplings are separated too), recurse on
 both halves and number each separator after its halves (docs/references.md [14]).
-What the ordering saves at paper scale: BENCHMARKS.md ("The direct solve").
+What the ordering saves at paper scale: BENCHMARKS.md §5 ("The direct solve").
 """
 
 from __future__ import annotations

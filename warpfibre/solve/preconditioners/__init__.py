@@ -28,14 +28,14 @@ KINDS = {"none": Preconditioner, "jacobi": Jacobi, "block_jacobi": BlockJacobi, 
 
 def auto_coarse(model) -> str:
     """``geneo`` for Mikado networks (fibres longer than the patches carry near-floppy modes that GDSW misses),
-    ``gdsw`` otherwise (on Voronoi networks GenEO's setup does not pay). Measured: BENCHMARKS.md, "Schwarz
+    ``gdsw`` otherwise (on Voronoi networks GenEO's setup does not pay). Measured: BENCHMARKS.md §7, "Schwarz
     coarse spaces"."""
     return "geneo" if model.network.meta.get("generator") == "mikado" else "gdsw"
 
 
 def auto_kind(device: str | None) -> str:
-    """``schwarz_device`` on CUDA devices, host ``schwarz`` on the CPU (the faster of the two on each: BENCHMARKS.md,
-    "Device Schwarz")."""
+    """``schwarz_device`` on CUDA devices, host ``schwarz`` on the CPU (the faster of the two on each: BENCHMARKS.md §2
+    and §7)."""
     import warp as wp
 
     return "schwarz_device" if device is not None and wp.get_device(device).is_cuda else "schwarz"

@@ -38,7 +38,7 @@ the host and z back (see docs/solver.md for what that costs).
 ``gdsw`` is the default; ``geneo`` is for long-fibre (Mikado) networks, whose
 near-floppy modes span several patches and which GDSW's rigid interface modes
 miss. Iteration counts and setup costs of both, per network: BENCHMARKS.md
-("Schwarz coarse spaces"; script studies/bench/bench_coarse_space.py).
+(§7, "Schwarz coarse spaces"; script studies/bench/bench_coarse_space.py).
 """
 
 from __future__ import annotations
@@ -194,8 +194,8 @@ _THREAD_LIMIT = None  # a worker's BLAS thread limit, kept alive for the worker'
 
 def _limit_blas_threads() -> None:
     """One BLAS/OpenMP thread per pool worker: the workers already fill the CPUs, and each worker's BLAS
-    starting one thread per CPU oversubscribes them (what that cost the GenEO eigensolves: BENCHMARKS.md,
-    "Schwarz coarse spaces")."""
+    starting one thread per CPU oversubscribes them (what that cost the GenEO eigensolves: BENCHMARKS.md §3,
+    Mikado composite)."""
     global _THREAD_LIMIT
     try:
         from threadpoolctl import threadpool_limits

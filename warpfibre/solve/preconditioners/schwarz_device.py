@@ -31,12 +31,12 @@ Warp launches per chunk set (kernels/schwarz.py), float64 accumulation, the
 same code on ``cpu`` and ``cuda``, CUDA-graph capturable when the coarse level
 is on the device. The apply streams the stored factors once, so on a GPU it is
 bandwidth-bound; its time against that floor, and the setup times of either
-``factor_on``: BENCHMARKS.md ("Device Schwarz").
+``factor_on``: BENCHMARKS.md §2, §3 (GPU) and §7 (CPU backend).
 
 Default boxes of 300 DOF with an overlap of 3 l_c (host ``schwarz``: 1,300 / 4.5):
 the product of iterations and bytes per iteration, which sets the solve time of a
 bandwidth-bound apply, is lowest there among the boxes and overlaps measured
-(BENCHMARKS.md, "Patch size and overlap"). With a GenEO coarse space (Mikado) the
+(BENCHMARKS.md §7, "Patch size and overlap"). With a GenEO coarse space (Mikado) the
 defaults are 1,300 / 4.5: smaller boxes give a GenEO coarse space too large for a
 dense coarse inverse at paper scale.
 

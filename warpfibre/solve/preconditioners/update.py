@@ -3,7 +3,7 @@
 A μ_i or κ_i sweep changes K only in the rows of the inclusion's DOFs; the
 network, the boxes, the patches and the coarse basis Φ stay valid. Reusing
 the preconditioner unchanged costs iterations, the more the farther the
-stiffness moved (BENCHMARKS.md, "Sweeps"), because the patches and the coarse
+stiffness moved (BENCHMARKS.md §4, "Sweeps"), because the patches and the coarse
 matrix still hold the old inclusion. :func:`updated_schwarz` therefore re-factorises only
 the patches that hold a changed DOF and forms the coarse matrix ΦᵀK_newΦ with
 the old Φ (its harmonic extension, the expensive part of the setup, is
@@ -310,7 +310,7 @@ class PreconditionerCache:
     (:func:`updated_schwarz`); other kinds are rebuilt (their setup is cheap).
     It also keeps the last solution per pattern: :meth:`initial_guess` returns
     it (scaled to the new γ) as the warm start of the next point of the same
-    pattern (what that saves: BENCHMARKS.md, "Sweeps"). ``builds``, ``updates`` and
+    pattern (what that saves: BENCHMARKS.md §4). ``builds``, ``updates`` and
     ``warm_starts`` count what happened.
 
         cache = PreconditionerCache()
