@@ -40,9 +40,9 @@ def init_warp() -> None:
         wp.config.log_level = wp.LOG_WARNING
     else:  # warp-lang < 1.20
         wp.config.quiet = True
-    cache = os.environ.get("WARP_CACHE_PATH")
-    if cache:
-        wp.config.kernel_cache_dir = cache
+    # WARP_CACHE_PATH is read by Warp itself (into a per-version subfolder). Setting
+    # wp.config.kernel_cache_dir here would, once Warp is initialised, point compiles at the
+    # unversioned folder, which later processes report as stale artifacts.
     _without_native_notices(wp.init)
     _initialised = True
 
