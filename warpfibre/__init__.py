@@ -18,6 +18,7 @@ from .geometry.network import BASE, BOTTOM, INCLUSION, INTERIOR, SIDE, TOP, Netw
 from .model import BeamOptions, NetworkModel, build_model
 from .solve.results import EnergyBreakdown, EnergyParts, ShearResult
 from .solve.shear import shear, solve_model
+from .solve.nonlinear import PathOptions, StrainPathResult, large_shear, solve_strain_path
 
 
 def __getattr__(name):  # geometry generators are imported lazily (keeps import light)
@@ -44,6 +45,10 @@ __all__ = [
     "shear",
     "solve_model",
     "ShearResult",
+    "large_shear",
+    "solve_strain_path",
+    "PathOptions",
+    "StrainPathResult",
     "EnergyBreakdown",
     "EnergyParts",
     "InputError",
