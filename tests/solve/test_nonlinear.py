@@ -292,6 +292,9 @@ def test_cantilever_large_tip_load_matches_the_elastica():
         res = solve_strain_path(model, [1.0], PathOptions(max_step=0.25, max_motion=None), dead_load=load)
         ux, uy, th = res.displacement[-1][n]
         tips[n] = np.array([th, 1.0 + ux, uy])
+        # the validity diagnostic: a segment's end rotation relative to its chord is half the curvature times
+        # its length, largest at the root: M/EI = α x_tip/L²
+        assert abs(res.local_rotation[-1] / (0.5 * alpha * closed[1] / n) - 1) <= 0.05
     assert np.all(np.abs(tips[80] - closed) <= 5e-5 * closed)
     ratio = (tips[40] - ext) / (tips[80] - ext)
     assert np.all((ratio >= 3.9) & (ratio <= 4.1)), ratio
@@ -456,6 +459,56 @@ def test_snap_through_with_allow_jumps_lands_on_the_inverted_branch():
     jumps = res.steps[1]["jumps"]
     assert len(jumps) == 1 and 0.99 <= jumps[0]["gamma_from"] <= 1.0 + 1e-3
     assert abs(-res.displacement[-1][1, 1] / v_far - 1) <= 1e-4
+
+
+def test_negative_curvature_direction_of_an_indefinite_tangent():
+    """The two-bar arch pressed flat (both bars compressed, no vertical stiffness from stretching): K_T has
+    one negative eigenvalue; the factor counts it and gives a direction y with yᵀK_T y < 0."""
+    model = _von_mises_truss()
+    op = CorotationalOperator(model)
+    T = op.tangent(np.array([0.0, -0.2, 0.0]), 0.0)
+    cache = TangentFactorCache(model, "superlu")
+    f = cache.refactor(T)
+    assert f.negative_pivots == 1 and not f.positive_definite
+    assert np.sum(np.linalg.eigvalsh(T.element_matrices().sum(axis=0)[np.ix_([3, 4, 5], [3, 4, 5])]) < 0) == 1
+    y = f.negative_curvature()
+    assert y @ T.matvec(op.asarray(y), op.zeros()).numpy() < 0
+
+
+def _column(n: int, kappa: float = 1.0, mu: float = 1e4):
+    """A cantilever along x (clamped at x = 0) for an axial dead load at its tip."""
+    model = _cantilever(n, mu=mu, kappa=kappa)
+    load = np.zeros(model.n_dof)
+    load[model.dofs.node_dofs[n, 0]] = -np.pi**2 * kappa / 4  # γ = 1: Euler's critical load π²EI/(4L²)
+    return model, load
+
+
+def test_buckling_is_a_loss_of_stability():
+    """A straight column loaded axially stays straight (no force breaks the symmetry); past Euler's load the
+    straight state is a saddle: the path stops there with ConvergenceError (the inertia check), at
+    γ_reached within 1e-3 of the critical load."""
+    model, load = _column(20)
+    with pytest.raises(ConvergenceError) as err:
+        solve_strain_path(model, [0.5, 1.5], PathOptions(max_step=0.1, min_step=1e-4, max_motion=None),
+                          dead_load=load)
+    assert 0.999 <= err.value.history["gamma_reached"] <= 1.001
+    assert "not stable" in err.value.history["reason"]
+
+
+def test_buckling_with_allow_jumps_follows_the_post_buckled_elastica():
+    """allow_jumps: the saddle found past Euler's load is left along the negative-curvature direction of the
+    tangent's factor, and the path follows the buckled branch. At 1.5 × the critical load the tip rotation is
+    the elastica's, 2 arcsin k with K(k) = (π/2)√1.5 (measured 3.6e-4 with 20 segments and EA L²/EI = 1e4;
+    asserted 5e-3)."""
+    from scipy.special import ellipk
+
+    model, load = _column(20)
+    res = solve_strain_path(model, [0.5, 1.5], PathOptions(max_step=0.1, min_step=1e-2, max_motion=None,
+                                                           allow_jumps=True), dead_load=load)
+    jumps = res.steps[1]["jumps"]
+    assert len(jumps) == 1 and 0.99 <= jumps[0]["gamma_from"] <= 1.001 and "saddle" in jumps[0]["reason"]
+    k = brentq(lambda k: ellipk(k * k) - 0.5 * np.pi * np.sqrt(1.5), 1e-9, 1 - 1e-12)
+    assert abs(abs(res.displacement[-1][20, 2]) / (2 * np.arcsin(k)) - 1) <= 5e-3
 
 
 def test_mechanism_is_reported():

@@ -145,6 +145,7 @@ class TangentFactor:
         """
         t0 = time.perf_counter()
         self._solve = None
+        self._lu = None
         self.negative_pivots = None
         self.positive_definite = False
         if self.method == "superlu":
@@ -179,6 +180,7 @@ class TangentFactor:
         symmetric = np.array_equal(lu.perm_r, lu.perm_c)
         self.negative_pivots = int(np.sum(d < 0)) if symmetric else None
         self.positive_definite = bool(symmetric and np.all(d > 0))
+        self._lu = (lu, d / np.abs(kp.diagonal())) if symmetric and not self.positive_definite else None
 
         def solve(b: np.ndarray) -> np.ndarray:
             out = np.empty_like(b, dtype=np.float64)
@@ -186,6 +188,23 @@ class TangentFactor:
             return out
 
         self._solve = solve
+
+    def negative_curvature(self) -> np.ndarray | None:
+        """A direction y with yᵀKy < 0 from the last factor, if it was indefinite (SuperLU only), else None.
+
+        With PKPᵀ = L D Lᵀ (SuperLU in symmetric mode, U = D Lᵀ), y = Pᵀ L⁻ᵀ e_j gives yᵀKy = d_j: j is
+        the most negative pivot relative to its diagonal entry.
+        """
+        if getattr(self, "_lu", None) is None:
+            return None
+        lu, rel = self._lu
+        j = int(np.argmin(rel))
+        e = np.zeros(rel.size)
+        e[j] = 1.0
+        y = spla.spsolve_triangular(sp.csr_matrix(lu.L.T), e, lower=False, unit_diagonal=True)
+        out = np.empty_like(y)
+        out[self._perm] = y
+        return out
 
     @property
     def ready(self) -> bool:

@@ -52,6 +52,7 @@ from .newton import EquilibriumProblem, NewtonFailure, NewtonOptions, TangentFac
 from .results import EnergyBreakdown
 
 PATH_OUTPUTS = ("displacement", "fluctuation", "segment_energy", "segment_forces")
+SADDLE_ESCAPES = 5  # with allow_jumps: how often a saddle found at min_step is left along negative curvature
 RELAX_ITERATIONS = 20  # with allow_jumps: the corrector's iteration budget at min_step, times max_iterations
 TANGENT_RTOL = 1e-13  # relative energy tolerance of the dx/dγ solves (the modulus is a quadratic form of it)
 
@@ -136,6 +137,8 @@ class StrainPathResult:
     tension positive (> 0: the network pulls the walls together); sigma_yy_wall: (k,)
     F_y / W from the top wall (``walls``; else None). energy: one
     :class:`~warpfibre.solve.results.EnergyBreakdown` per strain (by mode and family).
+    local_rotation: (k,) the largest end rotation of a segment relative to its chord, |θ_l| (rad):
+    the co-rotational element is exact only while it is small (docs/nonlinear.md).
     displacement: (k, n_nodes, 3) total (u_x, u_y, θ), affine part included (on request);
     fluctuation: (k, n_dof); segment_energy: (k, m, 3); segment_forces: (k, m, 4) co-rotated
     N, V, m1, m2 (on request). steps: per requested strain, the work done to reach it
@@ -150,6 +153,7 @@ class StrainPathResult:
     sigma_yy: np.ndarray
     sigma_yy_wall: np.ndarray | None
     energy: tuple[EnergyBreakdown, ...]
+    local_rotation: np.ndarray
     steps: tuple[dict, ...]
     solver: dict
     model: NetworkModel = field(repr=False)
@@ -176,7 +180,8 @@ class StrainPathResult:
 
     def as_dict(self) -> dict[str, np.ndarray]:
         """The per-strain scalars as (k,) arrays (energies per mode and family included)."""
-        out = {"gamma": self.gamma, "sigma_xy": self.sigma_xy, "modulus": self.modulus, "sigma_yy": self.sigma_yy}
+        out = {"gamma": self.gamma, "sigma_xy": self.sigma_xy, "modulus": self.modulus, "sigma_yy": self.sigma_yy,
+               "local_rotation": self.local_rotation}
         if self.sigma_xy_wall is not None:
             out["sigma_xy_wall"] = self.sigma_xy_wall
             out["sigma_yy_wall"] = self.sigma_yy_wall
@@ -283,8 +288,29 @@ class _Path:
             jump = (f"the converged state jumped away from the predicted one (correction {corr:.3g} of the "
                     f"step's motion > max_correction={opt.max_correction:g})")
         T, v, tinfo = self._tangent_solve(x, g_new, self.velocity)
+        escapes = 0
+        while relax and tinfo.get("failure") and escapes < SADDLE_ESCAPES:
+            # a saddle: leave it along a direction of negative curvature and minimise again
+            y = self.cache.factor.negative_curvature()
+            if y is None:
+                break
+            y *= (0.5 * (opt.max_motion or 0.1)) / max(self.motion(y), 1e-300)
+            trials = [x + y, x - y]
+            start = min(trials, key=lambda t: self.problem.potential(t, g_new)[0])
+            x, st, rep2 = minimise(self.problem, start, g_new, newton, self.cache)
+            for key in ("iterations", "cg_iterations", "factorisations", "shifts", "backtracks"):
+                rep[key] += rep2[key]
+            rep["history"] = rep["history"] + rep2["history"]
+            escapes += 1
+            T, v, tinfo = self._tangent_solve(x, g_new, self.velocity)
         if tinfo.get("failure"):
             raise NewtonFailure(f"the equilibrium found is not stable: {tinfo['failure']}", rep["history"])
+        if escapes:
+            moved = self.norm(x - self.x)
+            corr = self.norm(x - x_pred) / moved if moved > 0 else 0.0
+            motion = self.motion(x - self.x)
+            jump = jump or (f"a saddle reached at min_step was left along negative curvature ({escapes} time(s)); "
+                            f"the state moved by {motion:.3g}")
         step = (x, st, rep, T, v, tinfo, corr, motion)
         if jump is not None:
             raise _Jump(jump, rep["history"], step)
@@ -407,6 +433,7 @@ def _observe(path: _Path, outputs: tuple[str, ...]) -> dict:
         "sigma_yy": float(np.sum(fe * op.affine_yy.numpy())) / area,
         "modulus": path.tangent.quadratic(path.velocity, 1.0, 1.0) / area,
         "energy": EnergyBreakdown.from_segments(seg_energy, model.family),
+        "local_rotation": float(np.max(np.abs(path.tangent.state_array()[:, 4:6]))),
         "wall": _wall_traction(model, fe),
     }
     if "displacement" in outputs:
@@ -440,6 +467,7 @@ def _assemble(model: NetworkModel, obs: list[dict], steps: list[dict], solver: d
         sigma_yy=col("sigma_yy"),
         sigma_yy_wall=wall[:, 1] if walls else None,
         energy=tuple(o["energy"] for o in obs),
+        local_rotation=col("local_rotation"),
         steps=tuple(steps),
         solver=solver,
         model=model,
