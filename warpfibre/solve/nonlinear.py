@@ -339,21 +339,21 @@ class _Path:
             g_new = target if dg == remaining else self.gamma + dg
             jumped = None
             try:
-                step = self._try_step(g_new, g_new - self.gamma)
+                found = self._try_step(g_new, g_new - self.gamma)
             except (NewtonFailure, _Jump) as f:
                 rec["cg_iterations"] += sum(h.get("cg_iterations", 0) for h in f.history)
                 last_failure = f
                 at_min = 0.5 * abs(dg) < opt.min_step
                 if opt.allow_jumps and at_min and not isinstance(f, _Jump):
                     try:  # past a limit point the corrector needs longer to reach the far minimum
-                        step = self._try_step(g_new, g_new - self.gamma, relax=True)
+                        found = self._try_step(g_new, g_new - self.gamma, relax=True)
                     except (NewtonFailure, _Jump) as f2:
                         f = last_failure = f2
                     else:
                         f = None
                 if f is None or (isinstance(f, _Jump) and opt.allow_jumps and at_min):
                     if f is not None:
-                        step, jumped = f.step, f.reason
+                        found, jumped = f.step, f.reason
                 else:
                     rec["cuts"] += 1
                     self.totals["cuts"] += 1
@@ -361,7 +361,7 @@ class _Path:
                     if self.step < opt.min_step:
                         raise _PathEnd(self.gamma, g_new, f) from None
                     continue
-            x, st, rep, T, v, tinfo, corr, motion = step
+            x, st, rep, T, v, tinfo, corr, motion = found
             rec["newton_iterations"] += rep["iterations"]
             rec["cg_iterations"] += rep["cg_iterations"] + tinfo.get("iterations", 0)
             rec["factorisations"] += rep["factorisations"] + tinfo.get("factorisations", 0)
@@ -395,7 +395,8 @@ class _Path:
 
 
 class _Jump(NewtonFailure):
-    """A converged, stable state that is not the continuation of the last one (``step``: what was found)."""
+    """A converged, stable state that is not the continuation of the last one (``step``: what was found,
+    as :meth:`_Path._try_step` returns it)."""
 
     def __init__(self, reason: str, history: list[dict], step: tuple):
         super().__init__(reason, history)
