@@ -212,6 +212,7 @@ class ResultStore:
     lock_token: str | None = None
     _group: Any = field(default=None, repr=False)
     _arrays: dict = field(default_factory=dict, repr=False)
+    _revision: int | None = field(default=None, repr=False)  # index into attrs["revisions"] of this run's scene
     repaired: list = field(default_factory=list)
 
     # ----------------------------------------------------------- opening
@@ -496,8 +497,11 @@ class ResultStore:
             self.array("status")[i, k] = FAILED
 
     def _write_revision(self, i: int, k: int) -> None:
-        if REVISION_ARRAY in self.group:  # stores laid out before revisions were recorded have none
-            self.array(REVISION_ARRAY)[i, k] = len(self.attrs.get("revisions", [None])) - 1
+        if self._revision is None:  # looked up once per store object, not per point
+            # stores laid out before revisions were recorded have no revision array (-1: none)
+            self._revision = len(self.attrs.get("revisions", [None])) - 1 if REVISION_ARRAY in self.group else -1
+        if self._revision >= 0:
+            self.array(REVISION_ARRAY)[i, k] = self._revision
 
     def _grow(self, scene) -> None:
         """Take in ``scene``, which differs from the store's only in its number of realisations.
@@ -543,6 +547,7 @@ class ResultStore:
             "revisions": revisions, "updated": now}))
         g.attrs.put(attrs)  # one metadata write: 'growing_to' goes with the one that records the growth
         self._arrays = {}
+        self._revision = None
         self.consolidate()
 
     def _check_lock(self) -> None:
@@ -903,24 +908,25 @@ def _revision(scene, when: str) -> dict:
             "scene_toml": scene.text}
 
 
+def _root_attrs(path: Path) -> dict:
+    """The root attributes in ``path/zarr.json`` ({} if there is none or it is unreadable)."""
+    meta = path / "zarr.json"
+    if not meta.is_file():
+        return {}
+    try:
+        return json.loads(meta.read_text()).get("attributes", {})
+    except (OSError, ValueError):
+        return {}
+
+
 def _growable(path: Path, scene) -> bool:
     """True if the store at ``path`` differs from ``scene`` only in the number of realisations."""
-    try:
-        attrs = json.loads((path / "zarr.json").read_text()).get("attributes", {})
-    except (OSError, ValueError):
-        return False
-    return bool(attrs.get("ensemble_fingerprint")) and attrs["ensemble_fingerprint"] == getattr(
-        scene, "ensemble_fingerprint", None)
+    ours = _root_attrs(path).get("ensemble_fingerprint")
+    return bool(ours) and ours == getattr(scene, "ensemble_fingerprint", None)
 
 
 def _read_fingerprint(path: Path) -> tuple[str | None, str | None]:
-    meta = path / "zarr.json"
-    if not meta.is_file():
-        return None, None
-    try:
-        attrs = json.loads(meta.read_text()).get("attributes", {})
-    except (OSError, ValueError):
-        return None, None
+    attrs = _root_attrs(path)
     return attrs.get("scene_fingerprint"), attrs.get("scene_name")
 
 
