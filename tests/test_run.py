@@ -565,3 +565,35 @@ def test_a_store_still_being_created_by_another_run_is_busy_not_foreign(tmp_path
     with pytest.raises(StoreLocked, match=f"is being written by another run \\(pid {os.getpid()} on host"):
         run_scene(scene, out, progress=False)
     assert (out / "zarr.json").read_text() == "{}" and (out / LOCK_NAME).exists()  # nothing touched
+
+
+def test_a_finished_gpu_study_is_read_back_on_a_machine_without_one(tmp_path, monkeypatch):
+    """A store whose scene names a CUDA device, every point finished (here solved on the CPU through the
+    per-worker device variable), is resumed where no CUDA device exists: nothing to solve, no device
+    needed, and the store is unchanged."""
+    import warp as wp
+
+    if wp.is_cuda_available():
+        pytest.skip("the case is a machine without a CUDA device")
+    scene = load_scene(tiny_scene(tmp_path, realisations=1, angles=[0.0, 45.0])).with_overrides(
+        {"solver.device": "cuda:0"})
+    monkeypatch.setenv("WARPFIBRE_DEVICE", "cpu")
+    s = run_scene(scene, tmp_path / "r.zarr", progress=False)
+    assert (s.done, s.failed) == (2, 0)
+    monkeypatch.delenv("WARPFIBRE_DEVICE")
+    s2 = run_scene(scene, tmp_path / "r.zarr", progress=False)
+    assert (s2.done, s2.skipped, s2.device) == (0, 2, "cuda:0")
+    with pytest.raises(InputError, match="no CUDA device"):  # more work does need the device
+        run_scene(scene.with_overrides({"ensemble.realisations": 2}), tmp_path / "r.zarr", progress=False)
+
+
+def test_sweep_values_that_differ_in_their_last_bits_are_the_same_points(tmp_path):
+    """A sweep value computed on another machine (NumPy's geomspace differs in the last bit between
+    versions: 1e-05 or 9.999999999999999e-06) names the same point: the store resumes, nothing is lost
+    or solved again."""
+    first = run_scene(tiny_scene(tmp_path, realisations=1, angles=[0.0, 30.000000000000004]), tmp_path / "r.zarr",
+                      progress=False)
+    assert first.done == 2
+    again = run_scene(tiny_scene(tmp_path, realisations=1, angles=[0.0, 30.0], name="b.toml"), tmp_path / "r.zarr",
+                      progress=False)
+    assert (again.done, again.skipped) == (0, 2)

@@ -992,7 +992,15 @@ def _run_locked(scene, out: Path, lock: StoreLock, overwrite, workers, gpus, sch
                                     if int(i) not in todo.get(int(k), ())))
     from .warp_runtime import resolve_device
 
-    summary.device = os.environ.get(DEVICE_ENV) or ("cuda (one per worker)" if gpus else resolve_device(scene.data["solver"]["device"]))
+    if os.environ.get(DEVICE_ENV):  # a worker placed by ``workers="gpu"`` (and what it solves on)
+        device = os.environ[DEVICE_ENV]
+    elif gpus:
+        device = "cuda (one per worker)"
+    elif todo:
+        device = resolve_device(scene.data["solver"]["device"])
+    else:  # nothing left to solve: a finished GPU study can be read back and analysed on a machine without one
+        device = str(scene.data["solver"]["device"])
+    summary.device = device
     started = time.time()
     t0 = time.perf_counter()
     bar = _PointProgress(sum(len(v) for v in todo.values()), progress and bool(todo))

@@ -586,3 +586,61 @@ def test_path_on_the_gpu_with_cudss_tangents_equals_the_cpu():
     cpu = large_shear(model.network, gammas, device="cpu", **kw)
     np.testing.assert_allclose(gpu.sigma_xy, cpu.sigma_xy, rtol=1e-7)
     np.testing.assert_allclose(gpu.modulus, cpu.modulus, rtol=1e-6)
+
+
+class _StickyCholesky:
+    """A stand-in for the cuDSS factor whose failure report outlives the failed factorisation: once a
+    Cholesky of it has failed, every later one on the same object fails too (dense Cholesky otherwise)."""
+
+    def __init__(self, pattern, values, factorize=True):
+        self._pattern = pattern.pattern
+        self._failed = False
+        self._c = None
+
+    def refactor(self, values):
+        import scipy.linalg as sl
+        import scipy.sparse as sps
+
+        if self._failed:
+            raise NetworkCannotBearShear("mechanism", "an earlier failure is still reported")
+        n = self._pattern.n
+        k = sps.csr_matrix((values.numpy(), self._pattern.host("indices"), self._pattern.host("indptr")),
+                           shape=(n, n)).toarray()
+        try:
+            self._c = sl.cho_factor(k)
+        except np.linalg.LinAlgError:
+            self._failed = True
+            raise NetworkCannotBearShear("mechanism", "Cholesky failed") from None
+
+    def perturbed_pivots(self):
+        return 0
+
+    def apply(self, r, z):
+        import scipy.linalg as sl
+
+        z.assign(sl.cho_solve(self._c, r.numpy()))
+
+    def free(self):
+        self._c = None
+
+
+def test_device_tangent_factor_shifts_past_a_failure_that_stays_reported(monkeypatch):
+    """The cuDSS tangent backend (here on the CPU, its factor replaced by a Cholesky whose failure stays
+    reported, as cuDSS's might) still finds the shift of an indefinite K_T: each failed factorisation
+    starts the next from a new solver. Same σ and the same step as the SuperLU backend, to 1e-10."""
+    import warpfibre.solve.factor as factor_mod
+    import warpfibre.solve.newton as newton_mod
+    from warpfibre.solve.newton import solve_tangent
+
+    model = _von_mises_truss()
+    op = CorotationalOperator(model)
+    T = op.tangent(np.array([0.0, -0.2, 0.0]), 0.0)  # pressed flat: one negative eigenvalue
+    rhs = np.array([0.3, -1.0, 0.2])
+    ref, ref_info = solve_tangent(T, rhs, TangentFactorCache(model, "superlu"), NewtonOptions(), rtol=1e-12,
+                                  fresh=True)
+    monkeypatch.setattr(newton_mod, "_cuda_with_cudss", lambda device: True)
+    monkeypatch.setattr(factor_mod, "CudssFactor", _StickyCholesky)
+    d, info = solve_tangent(T, rhs, TangentFactorCache(model, "cudss", "cpu"), NewtonOptions(), rtol=1e-12,
+                            fresh=True)
+    assert ref_info["sigma"] > 0 and info["sigma"] == ref_info["sigma"]
+    np.testing.assert_allclose(d, ref, rtol=1e-10)

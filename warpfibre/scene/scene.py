@@ -159,7 +159,18 @@ def _range_values(path: str, spec) -> list:
     if log and (a <= 0 or b <= 0):
         raise SceneError([f"{path} = {_fmt(spec)}: a log range needs start > 0 and stop > 0"])
     vals = np.geomspace(a, b, n) if log else np.linspace(a, b, n)
-    return [float(x) for x in vals]
+    # 15 significant digits: the last bits of geomspace/linspace differ between NumPy versions and machines,
+    # and a sweep point is identified by its values (a store written on one machine resumes on another)
+    return [float(f"{x:.15g}") for x in vals]
+
+
+def _key_value(v):
+    """``v`` as it enters :meth:`Scene.point_key`: floats rounded to 12 significant digits."""
+    if isinstance(v, float):
+        return float(f"{v:.12g}")
+    if isinstance(v, (list, tuple)):
+        return [_key_value(x) for x in v]
+    return v
 
 
 # --------------------------------------------------------- derived geometry
@@ -466,8 +477,9 @@ class Scene:
         return self._digest(d)
 
     def point_key(self, i: int) -> str:
-        """What identifies sweep point ``i`` among the points of any scene: its swept values, as canonical JSON."""
-        return json.dumps(self.points[i], sort_keys=True)
+        """What identifies sweep point ``i`` among the points of any scene: its swept values, as canonical JSON
+        (floats to 12 significant digits: a value computed on another machine may differ in its last bits)."""
+        return json.dumps({k: _key_value(v) for k, v in self.points[i].items()}, sort_keys=True)
 
     def _result_dict(self) -> dict:
         d = self.as_dict()

@@ -201,7 +201,7 @@ class TangentFactor:
         values = self._pattern.gather(ke)
         if T.sigma:
             self._pattern.add_diagonal(values, T.sigma, T._diag)  # T's device copy of the shift's D
-        if self._cudss is None:  # the analysis, once per pattern (kept even where this Cholesky fails)
+        if self._cudss is None:  # the analysis: once per pattern, again after a failed Cholesky
             self._cudss = CudssFactor(self._pattern, values, factorize=False)
             t0 = time.perf_counter()  # what a factorisation costs is measured without the analysis
         try:
@@ -213,6 +213,13 @@ class TangentFactor:
                 self.positive_definite = True
                 self.negative_pivots = 0
                 self._solve = self._cudss_solve
+        if not self.positive_definite:
+            # the next factorisation (of K_T + σD) starts from a new cuDSS solver: what cuDSS reports of a
+            # failed factorisation is not known to be reset by the next one on the same plan, and a report
+            # left over would refuse every shift (a paper-scale Voronoi path stopped so at γ ≈ 0.21 on an
+            # H100, "no shift σ <= 1e4", where K_T + 1e4·|diag K_T| is diagonally dominant)
+            self._cudss.free()
+            self._cudss = None
         self.seconds = time.perf_counter() - t0
 
     def free(self) -> None:
