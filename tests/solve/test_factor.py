@@ -600,3 +600,22 @@ def test_device_assembled_tangent_equals_the_host_assembly():
     # the shift's diagonal given as T's device copy (what the cuDSS tangent path passes): the same values
     again = dp.add_diagonal(dp.gather(wp.array(ke, dtype=wp.float64, device="cpu")), T.sigma, T._diag).numpy()
     assert np.array_equal(again, values)
+
+
+def test_a_direct_solve_frees_the_factor_it_made_and_keeps_a_sweeps(monkeypatch):
+    """A solve given no FactorCache releases its own factor before returning (a cuDSS factor's device
+    memory is released by nothing else: a study's base solves leaked 1.8 GB per worker on a GPU); a
+    sweep's cache keeps its factor for the next point."""
+    import warpfibre.solve.factor as F
+
+    freed = []
+    real = F.FactorCache.free
+    monkeypatch.setattr(F.FactorCache, "free", lambda self: freed.append(len(self._entries)) or real(self))
+    comp, mu, kappa = composite("voronoi", 1e3, 1e11)
+    op = StiffnessOperator(build_model(comp, mu, kappa))
+    w, _ = solve_factored(op, GAMMA, method="superlu")
+    assert freed == [1]
+    cache = FactorCache()
+    w2, _ = solve_factored(op, GAMMA, method="superlu", cache=cache)
+    assert freed == [1] and len(cache._entries) == 1
+    np.testing.assert_array_equal(w, w2)

@@ -325,6 +325,11 @@ class FactorPreconditioner(Preconditioner):
         self.setup_seconds = setup_seconds
         self.info = dict(info)
 
+    def free(self) -> None:
+        """Release the factor's memory now (a cuDSS factor's device memory is released by nothing else)."""
+        if hasattr(self.factor, "free"):
+            self.factor.free()
+
     def apply(self, r: wp.array, z: wp.array) -> None:
         t0 = time.perf_counter()
         self.factor.apply(r, z)
@@ -435,7 +440,9 @@ def factor_preconditioner(op, method: str = "auto", cache: FactorCache | None = 
 
     cache: a :class:`FactorCache` shared by the points of a sweep: the pattern and
     the plan are reused when the pattern is unchanged, and the numeric factor
-    too while :meth:`FactorCache.needs_refactor` says so.
+    too while :meth:`FactorCache.needs_refactor` says so; the cache's :meth:`FactorCache.free` releases
+    its factors. Without one the returned preconditioner's factor is the caller's to release
+    (:meth:`FactorPreconditioner.free`).
     precision: of the factor (``float32`` only with cuDSS; the CG stays float64).
     ordering: fill-reducing order of the cuDSS analysis (:data:`CUDSS_ORDERINGS`).
     """
@@ -592,10 +599,18 @@ def solve_factored(op, gamma: float, method: str = "auto", cache: FactorCache | 
     cache: a :class:`FactorCache` shared across a sweep (a stale factor is a preconditioner,
     and CG makes up the difference); rtol: relative energy error, as :func:`~warpfibre.solve.pcg.solve_pcg`;
     maxiter: CG steps (default 200: a factor of a neighbouring point needs tens).
+    Without ``cache`` the factor is this solve's own and is freed before it returns (a cuDSS factor holds
+    device memory that nothing else releases).
     Returns (w, info); ``info["factor"]`` has the backend, its choice and the seconds of each phase.
     """
     if op.precision != "float64":
         raise InputError(f"precision={op.precision!r}: the direct solve runs its CG in float64")
+    if cache is None:
+        own = FactorCache(policy="always", max_patterns=1)
+        try:
+            return solve_factored(op, gamma, method, own, rtol, x0, maxiter, precision, ordering)
+        finally:
+            own.free()
     P = factor_preconditioner(op, method, cache, precision=precision, ordering=ordering)
     stale = not P.info["fresh_factor"]
     refined = None
@@ -619,8 +634,7 @@ def solve_factored(op, gamma: float, method: str = "auto", cache: FactorCache | 
                                           f"{STALE_MAX_STEPS}): re-factored and solved again")
             info["stale_iterations"] = stale_steps
         steps, step_time = info["iterations"], info["solve_seconds"]
-    if cache is not None:
-        cache.record(steps, step_time)
+    cache.record(steps, step_time)
     info["iterations"] += info.get("stale_iterations", 0)  # every CG step this point cost
     info["method"] = f"direct-{P.info['backend']}"
     info["factor"] = P.info
