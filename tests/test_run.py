@@ -597,3 +597,38 @@ def test_sweep_values_that_differ_in_their_last_bits_are_the_same_points(tmp_pat
     again = run_scene(tiny_scene(tmp_path, realisations=1, angles=[0.0, 30.0], name="b.toml"), tmp_path / "r.zarr",
                       progress=False)
     assert (again.done, again.skipped) == (0, 2)
+
+
+def test_a_study_resumes_on_another_device(tmp_path, monkeypatch):
+    """solver.device is where points are solved, not what they are: a store begun "on cuda:0" (solved here
+    on the CPU through the per-worker device variable) is finished by a run of the same scene on the CPU,
+    and so is a store that recorded the device in its fingerprint (as stores did before)."""
+    import hashlib
+    import json
+
+    scene = load_scene(tiny_scene(tmp_path, realisations=2, angles=[0.0, 45.0]))
+    gpu = scene.with_overrides({"solver.device": "cuda:0", "ensemble.realisations": 1})
+    monkeypatch.setenv("WARPFIBRE_DEVICE", "cpu")
+    assert run_scene(gpu, tmp_path / "r.zarr", progress=False).done == 2
+    monkeypatch.delenv("WARPFIBRE_DEVICE")
+    s = run_scene(scene, tmp_path / "r.zarr", progress=False)  # the CPU finishes it: one more realisation
+    assert (s.done, s.skipped) == (2, 2)
+
+    def old_digest(sc, drop_realisations=False):  # the fingerprints as they were, the device included
+        d = sc.as_dict()
+        d.pop("name", None)
+        d.pop("description", None)
+        if drop_realisations:
+            d["ensemble"].pop("realisations", None)
+        return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()
+
+    monkeypatch.setenv("WARPFIBRE_DEVICE", "cpu")
+    assert run_scene(gpu, tmp_path / "old.zarr", progress=False).done == 2
+    monkeypatch.delenv("WARPFIBRE_DEVICE")
+    meta = tmp_path / "old.zarr" / "zarr.json"
+    doc = json.loads(meta.read_text())
+    doc["attributes"].update(scene_fingerprint=old_digest(gpu), ensemble_fingerprint=old_digest(gpu, True))
+    meta.write_text(json.dumps(doc))
+    s = run_scene(scene, tmp_path / "old.zarr", progress=False)
+    assert (s.done, s.skipped) == (2, 2)
+    assert_same_results(tmp_path / "r.zarr", tmp_path / "old.zarr")

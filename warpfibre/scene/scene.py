@@ -444,6 +444,13 @@ class Scene:
         return self._digest(self._result_dict())
 
     @property
+    def fingerprints_of_earlier_stores(self) -> tuple[str, ...]:
+        """What stores written while the device was part of the fingerprint hold for this scene (its
+        ``solver.device`` included): a stored scene reproduces its store with one of these or
+        :attr:`fingerprint`."""
+        return (self._digest(self._document_for_results()),)
+
+    @property
     def ensemble_fingerprint(self) -> str:
         """sha256 of everything that changes results except the number of realisations.
 
@@ -481,12 +488,21 @@ class Scene:
         (floats to 12 significant digits: a value computed on another machine may differ in its last bits)."""
         return json.dumps({k: _key_value(v) for k, v in self.points[i].items()}, sort_keys=True)
 
-    def _result_dict(self) -> dict:
+    def _document_for_results(self) -> dict:
+        """The document without what only names it (name, description), a network file by its path."""
         d = self.as_dict()
         d.pop("name", None)
         d.pop("description", None)
         if d.get("network", {}).get("kind") == "file" or "file" in d.get("network", {}):
             d["network"]["file"] = dict(d["network"]["file"], path=str(self.networks[0].get("path", "")))
+        return d
+
+    def _result_dict(self) -> dict:
+        d = self._document_for_results()
+        # where a point is solved is not what it is: every device's solver certifies the same energy
+        # tolerance, so a study stopped on a GPU machine resumes on a CPU one and back (each run's device is
+        # in the store's ``runs``)
+        d.get("solver", {}).pop("device", None)
         return d
 
     @staticmethod

@@ -1093,7 +1093,8 @@ def _scene_from_attrs(a: dict, path: Path):
     # document cannot spell: leave them out, as the scene file did
     doc = {k: v for k, v in a["scene"].items() if v is not None}
     scene = load_scene(doc, source=a.get("scene_source"), base_dir=base)
-    if a.get("scene_fingerprint") and scene.fingerprint != a["scene_fingerprint"]:
+    if a.get("scene_fingerprint") and a["scene_fingerprint"] not in (scene.fingerprint,
+                                                                     *scene.fingerprints_of_earlier_stores):
         raise InputError(
             f"store {str(path)!r}: the stored scene does not reproduce the store's fingerprint "
             f"({scene.fingerprint[:12]} != {a['scene_fingerprint'][:12]}); cannot recompute its networks")
