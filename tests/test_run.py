@@ -582,7 +582,8 @@ def test_a_finished_gpu_study_is_read_back_on_a_machine_without_one(tmp_path, mo
     assert (s.done, s.failed) == (2, 0)
     monkeypatch.delenv("WARPFIBRE_DEVICE")
     s2 = run_scene(scene, tmp_path / "r.zarr", progress=False)
-    assert (s2.done, s2.skipped, s2.device) == (0, 2, "cuda:0")
+    assert (s2.done, s2.skipped, s2.device) == (0, 2, "none (nothing to solve)")
+    assert open_store(tmp_path / "r.zarr").attrs["device"] == "cpu"  # the device that solved the points
     with pytest.raises(InputError, match="no CUDA device"):  # more work does need the device
         run_scene(scene.with_overrides({"ensemble.realisations": 2}), tmp_path / "r.zarr", progress=False)
 
@@ -632,3 +633,32 @@ def test_a_study_resumes_on_another_device(tmp_path, monkeypatch):
     s = run_scene(scene, tmp_path / "old.zarr", progress=False)
     assert (s.done, s.skipped) == (2, 2)
     assert_same_results(tmp_path / "r.zarr", tmp_path / "old.zarr")
+
+
+def test_a_store_fingerprinted_with_its_device_is_the_same_scene(tmp_path):
+    """A store that holds the fingerprint of before (the device included) is the same scene: it resumes with
+    nothing to solve, takes the current fingerprint, and gains no revision."""
+    import hashlib
+    import json
+
+    scene = load_scene(tiny_scene(tmp_path, realisations=1, angles=[0.0, 45.0]))
+    assert run_scene(scene, tmp_path / "r.zarr", progress=False).done == 2
+    meta = tmp_path / "r.zarr" / "zarr.json"
+    doc = json.loads(meta.read_text())
+    old = scene.fingerprints_of_earlier_stores[0]
+    d = scene.as_dict()
+    d.pop("name", None)
+    d.pop("description", None)
+    d["ensemble"].pop("realisations", None)
+    assert scene.ensemble_fingerprint_of_earlier_stores == hashlib.sha256(
+        json.dumps(d, sort_keys=True).encode()).hexdigest()
+    assert old != scene.fingerprint
+    doc["attributes"].update(scene_fingerprint=old, ensemble_fingerprint=scene.ensemble_fingerprint_of_earlier_stores)
+    meta.write_text(json.dumps(doc))
+    revisions = len(open_store(tmp_path / "r.zarr").attrs["revisions"])
+    s = run_scene(scene, tmp_path / "r.zarr", progress=False)
+    assert (s.done, s.skipped) == (0, 2)
+    attrs = open_store(tmp_path / "r.zarr").attrs
+    assert attrs["scene_fingerprint"] == scene.fingerprint
+    assert attrs["ensemble_fingerprint"] == scene.ensemble_fingerprint
+    assert len(attrs["revisions"]) == revisions

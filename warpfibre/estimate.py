@@ -71,11 +71,11 @@ TIME_ANCHORS: dict[tuple[str, str], TimeAnchor] = {
                                    "OpenBLAS), with the SuperLU row's assembly and refinement step"),
     ("cpu", "pcg"): TimeAnchor(300_441, 6.74 + 13.9, 0.0, 1.2,
                                "AMD EPYC 2 cores, BENCHMARKS.md 'Time vs size' (pcg-schwarz setup + solve)"),
-    ("cuda", "pcg"): TimeAnchor(300_387, 11.8 + 0.37, 0.0, 1.2,
-                                "one H100, BENCHMARKS.md 'Time vs size and paper scale' (device Schwarz, fresh)"),
+    ("cuda", "pcg"): TimeAnchor(300_387, 4.07 + 0.37, 0.0, 1.2,
+                                "one H100, BENCHMARKS.md 'The direct solve' (device Schwarz PCG, fresh: setup + solve)"),
     # upload + pattern + assembly + analysis + refined solve + energies; the numeric factor grew about
     # linearly over 3e5-3e6 DOF, the host analysis a little faster (1.1 s per 1e6 DOF at 1e6, 1.4 s at 3e6)
-    ("cuda", "cudss"): TimeAnchor(300_387, 0.021 + 0.008 + 0.0006 + 0.335 + 0.026 + 0.006, 0.0095, 1.0,
+    ("cuda", "cudss"): TimeAnchor(300_387, 0.011 + 0.006 + 0.0004 + 0.299 + 0.016 + 0.004, 0.0095, 1.0,
                                   "one H100, BENCHMARKS.md 'The direct solve' (cuDSS float64, fresh)"),
 }
 _PCG_BYTES_PER_DOF = 3.7e3  # Schwarz patch factors: ≈ 1.1 GB at 3e5 DOF (BENCHMARKS.md, 'patch GB')

@@ -471,11 +471,12 @@ def _point(scene: Scene, point: int, cache: _RealisationCache):
 def _pair_seed(scene: Scene, point: int) -> int:
     """The seed (with the realisation's) of sweep point ``point``'s random δθ² pair sample.
 
-    Taken from the point's swept values (:meth:`Scene.point_key`), not its number, so a point computes
-    the same values whatever other points its scene sweeps: a store grown by inserting sweep points
-    equals one computed with them from the start (docs/store.md).
+    Taken from the point's swept values (their exact JSON, as stores have always seeded it), not its
+    number, so a point computes the same values whatever other points its scene sweeps: a store grown by
+    inserting sweep points equals one computed with them from the start (docs/store.md).
     """
-    return int.from_bytes(hashlib.sha256(scene.point_key(point).encode()).digest()[:8], "little")
+    exact = json.dumps(scene.points[point], sort_keys=True)
+    return int.from_bytes(hashlib.sha256(exact.encode()).digest()[:8], "little")
 
 
 def _reason(exc: BaseException) -> str:
@@ -999,7 +1000,7 @@ def _run_locked(scene, out: Path, lock: StoreLock, overwrite, workers, gpus, sch
     elif todo:
         device = resolve_device(scene.data["solver"]["device"])
     else:  # nothing left to solve: a finished GPU study can be read back and analysed on a machine without one
-        device = str(scene.data["solver"]["device"])
+        device = "none (nothing to solve)"
     summary.device = device
     started = time.time()
     t0 = time.perf_counter()

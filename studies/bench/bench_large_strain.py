@@ -74,11 +74,13 @@ def main(argv=None):
            ("substeps", "newton_iterations", "cg_iterations", "factorisations")}
     rec["totals"] = tot
     (out / "bench_large_strain.json").write_text(json.dumps(rec, indent=1, default=str))
+    reached = (f"path to γ = {args.gamma_max}" if "stopped" not in rec else
+               f"path towards γ = {args.gamma_max}, stopped after γ = {fmt(float(res.gamma[-1]))},")
     lines = [f"# bench_large_strain — {dev_name} (host {rec['host']})", "",
-             f"Voronoi {args.seeds} seeds, {rec['n_dof']} DOF, l_b/l_c = 1e-3, walls; path to γ = {args.gamma_max} "
-             f"in {fmt(rec['path_s'])} s ({tot['substeps']} sub-steps, {tot['newton_iterations']} Newton, "
-             f"{tot['cg_iterations']} CG iterations, {tot['factorisations']} factorisations); one linear direct "
-             f"solve {fmt(rec['linear_solve_s'])} s.", "",
+             f"Voronoi {args.seeds} seeds, {rec['n_dof']} DOF, l_b/l_c = 1e-3, walls; {reached} in "
+             f"{fmt(rec['path_s'])} s (to the last stored strain: {tot['substeps']} sub-steps, "
+             f"{tot['newton_iterations']} Newton, {tot['cg_iterations']} CG iterations, "
+             f"{tot['factorisations']} factorisations); one linear direct solve {fmt(rec['linear_solve_s'])} s.", "",
              "| γ | σ_xy | K′ | sub-steps | Newton | CG | factorisations |", "|---|---|---|---|---|---|---|"]
     for st in rec["steps"]:
         lines.append("| " + " | ".join(fmt(st[k]) for k in ("gamma", "sigma_xy", "K_prime", "substeps",

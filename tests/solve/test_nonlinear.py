@@ -644,3 +644,22 @@ def test_device_tangent_factor_shifts_past_a_failure_that_stays_reported(monkeyp
                             fresh=True)
     assert ref_info["sigma"] > 0 and info["sigma"] == ref_info["sigma"]
     np.testing.assert_allclose(d, ref, rtol=1e-10)
+
+
+@pytest.mark.skipif(not _cuda_with_cudss(), reason="needs a CUDA GPU and nvmath-python with cuDSS")
+def test_cudss_tangent_factor_finds_the_shift_of_an_indefinite_tangent():
+    """On the GPU with the real cuDSS factor: an indefinite K_T is refused, and the shifted matrices after it
+    are factorised — the same σ and the same step as the SuperLU backend, to 1e-10."""
+    from warpfibre.solve.newton import solve_tangent
+
+    model = _von_mises_truss()
+    rhs = np.array([0.3, -1.0, 0.2])
+    out = []
+    for method, device in (("superlu", "cpu"), ("cudss", "cuda:0")):
+        op = CorotationalOperator(model, device=device)
+        T = op.tangent(np.array([0.0, -0.2, 0.0]), 0.0)
+        out.append(solve_tangent(T, rhs, TangentFactorCache(model, method, device), NewtonOptions(), rtol=1e-12,
+                                 fresh=True))
+    (ref, ref_info), (d, info) = out
+    assert ref_info["sigma"] > 0 and info["sigma"] == ref_info["sigma"]
+    np.testing.assert_allclose(d, ref, rtol=1e-10)

@@ -159,9 +159,7 @@ def _range_values(path: str, spec) -> list:
     if log and (a <= 0 or b <= 0):
         raise SceneError([f"{path} = {_fmt(spec)}: a log range needs start > 0 and stop > 0"])
     vals = np.geomspace(a, b, n) if log else np.linspace(a, b, n)
-    # 15 significant digits: the last bits of geomspace/linspace differ between NumPy versions and machines,
-    # and a sweep point is identified by its values (a store written on one machine resumes on another)
-    return [float(f"{x:.15g}") for x in vals]
+    return [float(x) for x in vals]  # their last bits may differ between NumPy versions: see point_key
 
 
 def _key_value(v):
@@ -449,6 +447,13 @@ class Scene:
         ``solver.device`` included): a stored scene reproduces its store with one of these or
         :attr:`fingerprint`."""
         return (self._digest(self._document_for_results()),)
+
+    @property
+    def ensemble_fingerprint_of_earlier_stores(self) -> str:
+        """:attr:`ensemble_fingerprint` as stores written while the device was part of it hold it."""
+        d = self._document_for_results()
+        d["ensemble"].pop("realisations", None)
+        return self._digest(d)
 
     @property
     def ensemble_fingerprint(self) -> str:

@@ -325,11 +325,6 @@ class FactorPreconditioner(Preconditioner):
         self.setup_seconds = setup_seconds
         self.info = dict(info)
 
-    def free(self) -> None:
-        """Release the factor's memory now (a cuDSS factor's device memory is released by nothing else)."""
-        if hasattr(self.factor, "free"):
-            self.factor.free()
-
     def apply(self, r: wp.array, z: wp.array) -> None:
         t0 = time.perf_counter()
         self.factor.apply(r, z)
@@ -441,8 +436,8 @@ def factor_preconditioner(op, method: str = "auto", cache: FactorCache | None = 
     cache: a :class:`FactorCache` shared by the points of a sweep: the pattern and
     the plan are reused when the pattern is unchanged, and the numeric factor
     too while :meth:`FactorCache.needs_refactor` says so; the cache's :meth:`FactorCache.free` releases
-    its factors. Without one the returned preconditioner's factor is the caller's to release
-    (:meth:`FactorPreconditioner.free`).
+    its factors. Without one the caller owns the returned preconditioner's factor (``P.factor.free()``
+    releases a cuDSS factor's device memory, which nothing else does).
     precision: of the factor (``float32`` only with cuDSS; the CG stays float64).
     ordering: fill-reducing order of the cuDSS analysis (:data:`CUDSS_ORDERINGS`).
     """
@@ -610,7 +605,13 @@ def solve_factored(op, gamma: float, method: str = "auto", cache: FactorCache | 
         try:
             return solve_factored(op, gamma, method, own, rtol, x0, maxiter, precision, ordering)
         finally:
-            own.free()
+            try:
+                own.free()
+            except Exception as exc:  # noqa: BLE001 - the solve's own result or error is what the caller gets
+                import warnings
+
+                warnings.warn(f"freeing the solve's factor failed: {type(exc).__name__}: {exc}", RuntimeWarning,
+                              stacklevel=2)
     P = factor_preconditioner(op, method, cache, precision=precision, ordering=ordering)
     stale = not P.info["fresh_factor"]
     refined = None

@@ -356,12 +356,15 @@ class ResultStore:
             check_target(path, scene, overwrite=overwrite)  # again, under the lock
             fp, _ = _read_fingerprint(path)
             st = None
-            if (fp == scene.fingerprint or _growable(path, scene)) and not overwrite:
+            if (fp == scene.fingerprint or fp in scene.fingerprints_of_earlier_stores or _growable(path, scene)) \
+                    and not overwrite:
                 st = cls(path, mode="r+", lock_token=None if own else lk.token)
                 if st.attrs.get("layout_complete"):
                     remove_partial_files(path)
                     _remove_tmp_analyses(path)
                     st._finish_growth()  # one an earlier run was killed in
+                    if st.attrs.get("scene_fingerprint") in scene.fingerprints_of_earlier_stores:
+                        st._adopt_fingerprint(scene)
                     if st.attrs.get("scene_fingerprint") != scene.fingerprint:
                         st._grow(scene)
                     st.repaired = st.reset_damaged()
@@ -603,6 +606,16 @@ class ResultStore:
             self._revision = len(self.attrs.get("revisions", [None])) - 1 if REVISION_ARRAY in self.group else -1
         if self._revision >= 0:
             self.array(REVISION_ARRAY)[i, k] = self._revision
+
+    def _adopt_fingerprint(self, scene) -> None:
+        """Write ``scene``'s fingerprints over the store's: it holds one of
+        :attr:`~warpfibre.scene.Scene.fingerprints_of_earlier_stores` (the same scene, fingerprinted before
+        the device left the fingerprint), so nothing else changes and no revision is added."""
+        self._check_lock()
+        a = self.group.attrs
+        if a.get("ensemble_fingerprint") == scene.ensemble_fingerprint_of_earlier_stores:
+            a.update({"ensemble_fingerprint": scene.ensemble_fingerprint})
+        a.update({"scene_fingerprint": scene.fingerprint})
 
     def _grow(self, scene) -> None:
         """Take in ``scene``, whose sweep points include all of the store's and which may have more realisations.
@@ -936,7 +949,10 @@ class ResultStore:
         """Append a run record to the root attributes (main process only)."""
         runs = list(self.group.attrs.get("runs", []))
         runs.append(_jsonable(entry))
-        self.group.attrs.update({"runs": runs, "updated": _now(), "device": entry.get("device")})
+        attrs = {"runs": runs, "updated": _now()}
+        if entry.get("ok") or entry.get("failed"):  # the device of the last run that solved anything
+            attrs["device"] = entry.get("device")
+        self.group.attrs.update(attrs)
 
     # ------------------------------------------------------------ reading
     @property
@@ -1270,7 +1286,7 @@ def check_target(path, scene=None, *, overwrite: bool = False) -> None:
                 "warpfibre writes only into a new or empty folder or a store it wrote. Choose another path.")
         return
     if scene is not None and not overwrite:
-        if fp == scene.fingerprint:
+        if fp == scene.fingerprint or fp in scene.fingerprints_of_earlier_stores:
             return
         plan, lost = _growth_plan(_effective_attrs(path), scene)
         if plan is not None:
