@@ -619,3 +619,54 @@ def test_a_direct_solve_frees_the_factor_it_made_and_keeps_a_sweeps(monkeypatch)
     w2, _ = solve_factored(op, GAMMA, method="superlu", cache=cache)
     assert freed == [1] and len(cache._entries) == 1
     np.testing.assert_array_equal(w, w2)
+
+
+def test_a_cudss_factor_whose_analysis_fails_frees_its_solver(monkeypatch):
+    """A cuDSS factor whose analysis (or first factorisation) raises — the device out of memory, say — frees
+    the nvmath solver it made before the error propagates: no one else holds it, and nvmath-python releases
+    device memory only in free(). CuPy, nvmath and the Warp stream are stand-ins here (no GPU)."""
+    import contextlib
+    import sys
+    import types
+
+    import warpfibre.solve.factor as F
+
+    made = []
+
+    class Solver:
+        def __init__(self, a, b, options=None, stream=None):
+            self.freed = False
+            made.append(self)
+
+        def plan(self, stream=None):
+            raise RuntimeError("CUDSS_STATUS_ALLOC_FAILED")
+
+        def free(self):
+            self.freed = True
+
+    enum = types.SimpleNamespace(SPD="spd", FULL="full")
+    nvmath_adv = types.ModuleType("nvmath.sparse.advanced")
+    nvmath_adv.DirectSolver = Solver
+    nvmath_adv.DirectSolverOptions = lambda **kw: kw
+    nvmath_adv.DirectSolverMatrixType = nvmath_adv.DirectSolverMatrixViewType = enum
+    pool = types.SimpleNamespace(free_all_blocks=lambda: None)
+    cupy = types.ModuleType("cupy")
+    cupy.cuda = types.SimpleNamespace(ExternalStream=lambda ptr: contextlib.nullcontext())
+    cupy.asarray = np.asarray
+    cupy.zeros = np.zeros
+    cupy.get_default_memory_pool = lambda: pool
+    cupyx_sparse = types.ModuleType("cupyx.scipy.sparse")
+    cupyx_sparse.csr_matrix = lambda args, shape: args
+    for name, mod in {"cupy": cupy, "cupyx": types.ModuleType("cupyx"), "cupyx.scipy": types.ModuleType("cupyx.scipy"),
+                      "cupyx.scipy.sparse": cupyx_sparse, "nvmath": types.ModuleType("nvmath"),
+                      "nvmath.sparse": types.ModuleType("nvmath.sparse"), "nvmath.sparse.advanced": nvmath_adv}.items():
+        monkeypatch.setitem(sys.modules, name, mod)
+    monkeypatch.setattr(F.wp, "get_stream", lambda device: types.SimpleNamespace(cuda_stream=0))
+    monkeypatch.setattr(F, "cudss_threading_lib", lambda: None)
+
+    comp, mu, kappa = composite("voronoi", 1e3, 1e11)
+    dp = DevicePattern.build(build_model(comp, mu, kappa), "cpu")
+    values = dp.assemble(StiffnessOperator(build_model(comp, mu, kappa)).geom)
+    with pytest.raises(RuntimeError, match="ALLOC_FAILED"):
+        F.CudssFactor(dp, values)
+    assert len(made) == 1 and made[0].freed

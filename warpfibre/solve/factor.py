@@ -218,6 +218,17 @@ class CudssFactor(Factor):
             self.threading_lib = None
             self._solver = self._make_solver(DirectSolver, DirectSolverOptions, DirectSolverMatrixType,
                                              DirectSolverMatrixViewType)
+        try:  # a solver that is not returned must be freed here: nothing else would release its device memory
+            self._plan(dpattern, ordering, coords, perm)
+            self.plan_seconds = time.perf_counter() - t0
+            # factorize=False: the caller factorises (refactor) and keeps the plan even where that Cholesky fails
+            self.factor_seconds = self.refactor(values, copy=False) if factorize else 0.0
+        except BaseException:
+            self.free()
+            raise
+
+    def _plan(self, dpattern: DevicePattern, ordering: str, coords, perm) -> None:
+        """The analysis: the fill-reducing order (``ordering``) and the symbolic factorisation."""
         self.order_seconds = 0.0
         if ordering == "geometric":
             t = time.perf_counter()
@@ -234,9 +245,6 @@ class CudssFactor(Factor):
             self._solver.plan_config.reordering_algorithm = getattr(cudss.ReorderingAlg, ordering.upper())
         self._solver.plan(stream=self._ptr)
         wp.synchronize_device(self.device)
-        self.plan_seconds = time.perf_counter() - t0
-        # factorize=False: the caller factorises (refactor) and keeps the plan even where that Cholesky fails
-        self.factor_seconds = self.refactor(values, copy=False) if factorize else 0.0
 
     def _make_solver(self, DirectSolver, DirectSolverOptions, MatrixType, ViewType):
         opts = DirectSolverOptions(sparse_system_type=MatrixType.SPD, sparse_system_view=ViewType.FULL,
