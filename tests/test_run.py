@@ -645,7 +645,7 @@ def test_a_store_fingerprinted_with_its_device_is_the_same_scene(tmp_path):
     assert run_scene(scene, tmp_path / "r.zarr", progress=False).done == 2
     meta = tmp_path / "r.zarr" / "zarr.json"
     doc = json.loads(meta.read_text())
-    old = scene.fingerprints_of_earlier_stores[0]
+    old = scene.fingerprint_of_earlier_stores
     d = scene.as_dict()
     d.pop("name", None)
     d.pop("description", None)

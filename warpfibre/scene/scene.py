@@ -442,18 +442,15 @@ class Scene:
         return self._digest(self._result_dict())
 
     @property
-    def fingerprints_of_earlier_stores(self) -> tuple[str, ...]:
-        """What stores written while the device was part of the fingerprint hold for this scene (its
-        ``solver.device`` included): a stored scene reproduces its store with one of these or
-        :attr:`fingerprint`."""
-        return (self._digest(self._document_for_results()),)
+    def fingerprint_of_earlier_stores(self) -> str:
+        """:attr:`fingerprint` as stores written while the device was part of it hold it for this scene (its
+        ``solver.device`` included): a stored scene reproduces its store with either."""
+        return self._digest(self._document_for_results())
 
     @property
     def ensemble_fingerprint_of_earlier_stores(self) -> str:
         """:attr:`ensemble_fingerprint` as stores written while the device was part of it hold it."""
-        d = self._document_for_results()
-        d["ensemble"].pop("realisations", None)
-        return self._digest(d)
+        return self._ensemble_digest(self._document_for_results())
 
     @property
     def ensemble_fingerprint(self) -> str:
@@ -463,7 +460,10 @@ class Scene:
         every realisation both have (realisation k always uses seed base_seed + k),
         so a store of one can be grown to the other (:meth:`ResultStore.prepare`).
         """
-        d = self._result_dict()
+        return self._ensemble_digest(self._result_dict())
+
+    def _ensemble_digest(self, d: dict) -> str:
+        """The digest of the result document ``d`` without the number of realisations."""
         d["ensemble"].pop("realisations", None)
         return self._digest(d)
 

@@ -356,14 +356,14 @@ class ResultStore:
             check_target(path, scene, overwrite=overwrite)  # again, under the lock
             fp, _ = _read_fingerprint(path)
             st = None
-            if (fp == scene.fingerprint or fp in scene.fingerprints_of_earlier_stores or _growable(path, scene)) \
+            if (fp in (scene.fingerprint, scene.fingerprint_of_earlier_stores) or _growable(path, scene)) \
                     and not overwrite:
                 st = cls(path, mode="r+", lock_token=None if own else lk.token)
                 if st.attrs.get("layout_complete"):
                     remove_partial_files(path)
                     _remove_tmp_analyses(path)
                     st._finish_growth()  # one an earlier run was killed in
-                    if st.attrs.get("scene_fingerprint") in scene.fingerprints_of_earlier_stores:
+                    if st.attrs.get("scene_fingerprint") == scene.fingerprint_of_earlier_stores:
                         st._adopt_fingerprint(scene)
                     if st.attrs.get("scene_fingerprint") != scene.fingerprint:
                         st._grow(scene)
@@ -609,7 +609,7 @@ class ResultStore:
 
     def _adopt_fingerprint(self, scene) -> None:
         """Write ``scene``'s fingerprints over the store's: it holds one of
-        :attr:`~warpfibre.scene.Scene.fingerprints_of_earlier_stores` (the same scene, fingerprinted before
+        :attr:`~warpfibre.scene.Scene.fingerprint_of_earlier_stores` (the same scene, fingerprinted before
         the device left the fingerprint), so nothing else changes and no revision is added."""
         self._check_lock()
         a = self.group.attrs
@@ -1110,7 +1110,7 @@ def _scene_from_attrs(a: dict, path: Path):
     doc = {k: v for k, v in a["scene"].items() if v is not None}
     scene = load_scene(doc, source=a.get("scene_source"), base_dir=base)
     if a.get("scene_fingerprint") and a["scene_fingerprint"] not in (scene.fingerprint,
-                                                                     *scene.fingerprints_of_earlier_stores):
+                                                                     scene.fingerprint_of_earlier_stores):
         raise InputError(
             f"store {str(path)!r}: the stored scene does not reproduce the store's fingerprint "
             f"({scene.fingerprint[:12]} != {a['scene_fingerprint'][:12]}); cannot recompute its networks")
@@ -1286,7 +1286,7 @@ def check_target(path, scene=None, *, overwrite: bool = False) -> None:
                 "warpfibre writes only into a new or empty folder or a store it wrote. Choose another path.")
         return
     if scene is not None and not overwrite:
-        if fp == scene.fingerprint or fp in scene.fingerprints_of_earlier_stores:
+        if fp in (scene.fingerprint, scene.fingerprint_of_earlier_stores):
             return
         plan, lost = _growth_plan(_effective_attrs(path), scene)
         if plan is not None:
